@@ -87,6 +87,10 @@ int32_t encoder_count(uint8_t joint) {
   if (joint >= 2) fuzzhal::violation("encoder_count: joint out of range", joint);
   return hw.enc[joint];
 }
+uint8_t encoder_errors(uint8_t joint) {
+  if (joint >= 2) fuzzhal::violation("encoder_errors: joint out of range", joint);
+  return 0;
+}
 void motor_pwm(uint8_t joint, int16_t duty) {
   if (joint >= 2) fuzzhal::violation("motor_pwm: joint out of range", joint);
   if (duty > 1024 || duty < -1024) fuzzhal::violation("motor_pwm: duty outside [-1024, 1024]", joint, duty);

@@ -209,6 +209,7 @@ uint16_t cycles() {
 }
 uint32_t cycles_per_tick() { return hw.cycles_per_tick; }
 int32_t encoder_count(uint8_t joint) { return hw.enc[joint & 1]; }
+uint8_t encoder_errors(uint8_t joint) { return hw.enc_errors[joint & 1]; }
 void motor_pwm(uint8_t joint, int16_t duty) {
   hw.pwm[joint & 1] = duty;
   ++hw.pwm_writes;

@@ -22,6 +22,7 @@ struct Hw {
   uint32_t cycles_per_tick;
   // motors and encoders
   int32_t enc[2];
+  uint8_t enc_errors[2];
   int16_t pwm[2];
   bool enabled;
   bool estop;

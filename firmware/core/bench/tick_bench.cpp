@@ -20,6 +20,7 @@ namespace fivebar { namespace hal {
 uint16_t cycles() { return TCNT1; }
 uint32_t cycles_per_tick() { return 16000; }
 int32_t encoder_count(uint8_t j) { return enc[j & 1]; }
+uint8_t encoder_errors(uint8_t) { return 0; }
 void motor_pwm(uint8_t, int16_t d) { OCR0A = (uint8_t)d; }
 void motors_enable(bool on) { if (on) PORTB |= 1; else PORTB &= ~1; }
 bool estop_active() { return false; }

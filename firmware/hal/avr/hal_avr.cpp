@@ -42,6 +42,8 @@ extern "C" {
 __attribute__((used)) volatile fivebar_avr_stats_t fivebar_avr_stats;
 // Raw x4 counts of both encoders (the harness compares them with the edges it drove).
 __attribute__((used)) volatile int32_t fivebar_avr_enc[2];
+// Impossible quadrature jumps per encoder (hal::encoder_errors; the sum is stats.enc_errors).
+__attribute__((used)) volatile uint8_t fivebar_avr_enc_err[2];
 }
 
 namespace {
@@ -201,12 +203,12 @@ ISR(ENC_VECT) {
   uint8_t changed = (uint8_t)(now ^ prev);
   if (changed & 3) {
     int8_t d = kQuad[((prev & 3) << 2) | (now & 3)];
-    if (d == 2) ++fivebar_avr_stats.enc_errors;
+    if (d == 2) { ++fivebar_avr_stats.enc_errors; ++fivebar_avr_enc_err[0]; }
     else fivebar_avr_enc[0] += d;
   }
   if (changed & 12) {
     int8_t d = kQuad[(prev & 12) | (now >> 2)];
-    if (d == 2) ++fivebar_avr_stats.enc_errors;
+    if (d == 2) { ++fivebar_avr_stats.enc_errors; ++fivebar_avr_enc_err[1]; }
     else fivebar_avr_enc[1] += d;
   }
 }
@@ -482,6 +484,8 @@ uint16_t cycles() {
 }
 
 uint32_t cycles_per_tick() { return CYCLES_PER_TICK; }
+
+uint8_t encoder_errors(uint8_t joint) { return fivebar_avr_enc_err[joint & 1]; }
 
 int32_t encoder_count(uint8_t joint) {
   uint8_t s = SREG;

@@ -104,6 +104,7 @@ uint16_t cycles() {
 uint32_t cycles_per_tick() { return simhal::kCyclesPerTick; }
 
 int32_t encoder_count(uint8_t joint) { return joint < 2 ? sim().enc_latched[joint] : 0; }
+uint8_t encoder_errors(uint8_t joint) { return joint < 2 ? sim().enc_errors[joint] : 0; }
 
 void motor_pwm(uint8_t joint, int16_t duty) {
   if (joint >= 2) return;

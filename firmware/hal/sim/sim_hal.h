@@ -47,6 +47,7 @@ struct Sim {
   bool enc_cut[2] = {false, false};
   int32_t enc_frozen[2] = {0, 0};
   int32_t enc_latched[2] = {0, 0};  // counts of this tick
+  uint8_t enc_errors[2] = {0, 0};   // impossible quadrature transitions (hal::encoder_errors)
   bool estop = false;
   // I2C
   bool imu_absent = false;

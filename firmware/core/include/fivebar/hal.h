@@ -21,6 +21,9 @@ uint32_t cycles_per_tick();
 // ---- encoders and motors ------------------------------------------------
 // Raw x4 quadrature count of a joint's encoder (wraps modulo 2^32); read atomically.
 int32_t encoder_count(uint8_t joint);
+// Impossible quadrature transitions seen on a joint's encoder (both lines changed between
+// two decodes: noise, or an edge lost), counted modulo 256.
+uint8_t encoder_errors(uint8_t joint);
 // Duty in [-1024, 1024] of the supply voltage; the sign selects the direction.
 void motor_pwm(uint8_t joint, int16_t duty);
 // Driver enable (standby) pin.  Disabled at power-on and on every fault.
