@@ -32,7 +32,8 @@ def build_and_run(sources: list[Path], elf: Path, include_dirs: list[Path]) -> s
     it sleeps with interrupts off, and return its console output (ANSI colours removed)."""
     cmd = ["avr-g++", "-std=gnu++14", "-mmcu=atmega328p", "-DF_CPU=16000000UL", "-Os", "-flto",
            "-fno-exceptions", "-fno-rtti", "-fno-threadsafe-statics", "-ffunction-sections",
-           "-fdata-sections", f"-I{CORE / 'include'}", *[f"-I{d}" for d in include_dirs],
+           "-fdata-sections", f"-I{CORE / 'include'}", f"-I{ROOT / 'bench'}",  # avr_bare_console.h
+           *[f"-I{d}" for d in include_dirs],
            *[str(s) for s in sources], "-Wl,--gc-sections", "-o", str(elf)]
     subprocess.run(cmd, check=True)
     run = subprocess.run(["simavr", "-m", "atmega328p", "-f", "16000000", str(elf)],

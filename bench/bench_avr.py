@@ -135,10 +135,39 @@ def _load_real_core(sim: AvrSim, seconds: float, edge_rate: float) -> None:
             pass
 
 
+def _harness_speed(elf: str, board: str, seconds: float = 3.0) -> float:
+    """The simulator alone: identified (telemetry of every tick), both encoders at top
+    speed, the pty drained as raw bytes with no decoding, ``seconds`` of device time in
+    100-tick steps; simulated seconds per wall second.  (``speed_x_realtime`` is the whole
+    loop, the host's client decoding every frame included.)"""
+    import serial
+
+    sys.path.insert(0, str(ROOT / "host"))
+    from fivebar_host.protocol import messages as M
+    from fivebar_host.protocol.framing import encode_message
+
+    with AvrSim(elf, board=board) as sim:
+        sim.step(50)
+        with serial.Serial(sim.port, timeout=0) as ser:
+            ser.write(encode_message(M.Identify(host_schema_hash=M.SCHEMA_HASH), 1))
+            sim.step(20)
+            ser.read(65536)
+            sim.set("edge_rate", top_speed_edges_per_s())
+            steps = max(1, int(seconds * 10))
+            t0 = time.monotonic()
+            for _ in range(steps):
+                sim.step(100)
+                ser.read(65536)
+            wall = time.monotonic() - t0
+    return round(steps * 0.1 / wall, 2)
+
+
 def _running_tick(elf: str, board: str, seconds: float) -> dict[str, Any]:
     """The tick while RUNNING the paper's trajectory (PID, supervisor, player, IMU and
     telemetry of every tick): the core's own figures from Status (since boot, so the
-    maximum includes the Arm/Start transitions) and the harness's (interrupts nested)."""
+    maximum includes the Arm/Start transitions), the harness's (interrupts nested), and
+    the total CPU load over the running window (``cpu_load_running``; the encoders then
+    turn at the trajectory's speed, not at top speed)."""
     sys.path.insert(0, str(ROOT / "host"))
     from fivebar_host.design import PAPER_DESIGN
     from fivebar_host.fixedpoint import FixedTrajectory
@@ -156,14 +185,21 @@ def _running_tick(elf: str, board: str, seconds: float) -> dict[str, Any]:
             dev.upload(FixedTrajectory.from_plan(traj))
             dev.arm()
             dev.start(1)
-            dev.wait(seconds)
+            dev.wait(0.2)
+            h0 = sim.stats()
+            dev.wait(seconds - 0.2)
             st = dev.status()
         hs = sim.stats()
+    # CPU load over the running window alone: the harness's load is a since-start average
+    # of `load_samples` busy/idle samples, so the window's is the difference of two.
+    n = hs["load_samples"] - h0["load_samples"]
+    busy = hs["cpu_load"] * hs["load_samples"] - h0["cpu_load"] * h0["load_samples"]
     return {"running_state": st["state"], "running_fault": st["fault"],
             "core_tick_cycles_running_mean": st["tick_cycles_mean"],
             "core_tick_cycles_max_since_boot": st["tick_cycles_max"],
             "tick_cycles_running_mean_hal": hs["tick_cycles_mean"],
             "tick_cycles_max_since_boot_hal": hs["tick_cycles_max"],
+            "cpu_load_running": round(busy / n, 4) if n > 0 else None,
             "running_resets": hs["resets"]}
 
 
@@ -237,6 +273,7 @@ def run(core: str = "real", seconds: float = 3.0, board: str = "uno",
         "uart_tx_bytes": st["uart_tx_bytes"], "sim_seconds": st["sim_s"],
         "resets": st["resets"], "reset_cause_mcusr": st["mcusr"],
         "speed_x_realtime": round(st["sim_s"] / wall, 2) if wall > 0 else None,
+        "speed_x_realtime_harness": _harness_speed(size["elf"], board),
     })
     return out
 

@@ -66,6 +66,22 @@ def main(argv: list[str] | None = None) -> int:
         lambda r: f"{r['imu_errors']} IMU errors, {r['frames']} frames contiguous = {r['telemetry_contiguous']}, state {r['state']}")
     run("IMU fails mid-run (NACK)", "IMU_LOST event within 3 ticks", lambda d: F.scenario_imu_fails_mid_run(d, fixed, traj),
         lambda r: f"IMU_LOST after {r['reaction_ms']} ms; telemetry contiguous = {r['telemetry_contiguous']}")
+    stuck = lambda r: (f"IMU_LOST (value {r['lost_value']} = timeout) after {r['reaction_ms']} ms; "
+                       f"{r['imu_errors_during']} errors / {r['recoveries_during']} recoveries in 800 ms; "
+                       f"overruns {r['overruns']}, setpoints bit-exact = {r['setpoints_bit_exact']}; "
+                       f"IMU_OK {r['recovery_ms']} ms after the release; log gap {r['log_longest_gap_ticks']} ticks")
+    noise = lambda r: (f"{r['injected_impossible']} injected, {r['counted_by_hal']} counted by the HAL in "
+                       f"{r['window_ticks']} ms; fault {','.join(r['fault']) or 'none'} (joint {r['fault_joint']}) "
+                       f"after {r['reaction_ms']} ms")
+    frozen = lambda r: (f"analysis: frozen = {r['imu']['frozen']}, {r['imu']['frozen_runs']} run of "
+                        f"{r['imu']['longest_frozen_samples']} identical samples from tick {r['imu']['first_frozen_tick']} "
+                        f"(injected at core tick {r['inject_core_tick']}); reliable = {r['imu']['reliable']}")
+    run("I2C bus held by the slave mid-run (800 ms)", "IMU_LOST within a few ms, no overrun, motion on, IMU_OK after release",
+        lambda d: F.scenario_i2c_stuck(d, fixed, traj), stuck)
+    run("encoder noise 100 impossible transitions/s (joint 0)", "ENCODER (joint 0) within 50 ms (supervisor contract)",
+        lambda d: F.scenario_encoder_noise(d, fixed, traj), noise)
+    run("IMU data frozen 300 ms (imu_stuck)", "host analysis flags the identical run",
+        lambda d: F.scenario_imu_frozen(d, fixed, traj), frozen)
     run("bad/oversized/truncated/replayed/out-of-order frames", "dropped and counted, run carries on",
         lambda d: F.scenario_bad_frames(d, fixed, traj),
         lambda r: f"{r['bad_frames_counted']}/{r['bad_frames_sent']} counted; state {r['state']}; setpoints unchanged = {r['setpoints_unchanged']}")
@@ -85,6 +101,13 @@ def main(argv: list[str] | None = None) -> int:
     run("[simavr-uno] stall at 112 deg/s, ferr 1 deg", "motors off <= 20 ms",
         lambda d: F.scenario_stall(d, fast_fixed, fast, 1.0, board=B),
         lambda r: f"{','.join(r['fault'])}; motors off after {r['motors_off_ms']} ms")
+    run("[simavr-uno] I2C bus held by the slave mid-run", "IMU_LOST within a few ms, no overrun, IMU_OK after release",
+        lambda d: F.scenario_i2c_stuck(d, fixed, traj, board=B),
+        lambda r: stuck(r) + f"; AVR tick max {r['avr_tick_cycles_max']} cycles")
+    run("[simavr-uno] encoder noise 100/s (joint 0)", "ENCODER (joint 0) within 50 ms (supervisor contract)",
+        lambda d: F.scenario_encoder_noise(d, fixed, traj, board=B), noise)
+    run("[simavr-uno] IMU data frozen 300 ms", "host analysis flags the identical run",
+        lambda d: F.scenario_imu_frozen(d, fixed, traj, board=B), frozen)
     run("[simavr-uno] bad frames", "dropped and counted", lambda d: F.scenario_bad_frames(d, fixed, traj, board=B),
         lambda r: f"{r['bad_frames_counted']}/{r['bad_frames_sent']} counted; {r['missing_counted']} telemetry frames dropped "
                   f"(counted); setpoints unchanged = {r['setpoints_unchanged']}")

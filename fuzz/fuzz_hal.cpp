@@ -136,6 +136,8 @@ uint16_t serial_write(const uint8_t* data, uint16_t n) {
   return k;                    // the UART drains the ring instantly: tx_free stays
 }
 uint16_t serial_tx_free() { return hw.tx_free; }
+uint8_t* serial_reserve(uint16_t) { return nullptr; }  // the copying path (serial_write checks it)
+void serial_commit(uint16_t k) { fuzzhal::violation("serial_commit without a reservation", k); }
 
 uint16_t nv_size() { return fuzzhal::kNvSize; }
 void nv_read(uint16_t addr, uint8_t* data, uint16_t n) {

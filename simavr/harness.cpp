@@ -12,11 +12,15 @@
 //                 edge_rate EDGES_PER_S (synthetic encoders, 0 = plant)
 //   get NAME      plant parameter                              -> value NAME V
 //   pose T1 T2    place the links by hand (degrees)            -> ok
-//   inject estop [0|1] | imu_absent [0|1] | imu_stuck [0|1] | encoder_cut J [0|1]
-//          | stall J [0|1] | power_cycle
+//   inject estop [0|1] | imu_absent [0|1] | imu_stuck [0|1] | i2c_stuck [0|1]
+//          | encoder_cut J [0|1] | encoder_noise J RATE_PER_S | stall J [0|1] | power_cycle
 //                 (encoder_cut: no more edges on joint J's A/B pins; on 0 the pins
 //                 continue from where they stopped: the motion meanwhile is lost;
-//                 imu_stuck: the MPU-6050 model's data registers stop updating)
+//                 imu_stuck: the MPU-6050 model's data registers stop updating;
+//                 i2c_stuck: the slave holds the bus, so the TWI never sets TWINT again
+//                 for a transfer the firmware starts; encoder_noise: RATE impossible
+//                 transitions per second on joint J's pins (both lines flip for 20 us)
+//                 and half as many single-line (A) 20 us glitches, on top of the true edges)
 //   state         the plant's true state                       -> state k=v ...
 //   pc            the AVR's program counter and stack pointer  -> pc 0x.. sp 0x..
 //   reset         pulse the AVR's reset pin (as DTR does)      -> ok <tick>
@@ -113,6 +117,7 @@ struct Harness {
   uint64_t edges = 0;
   int64_t lost_edges = 0;
   uint16_t enc_addr = 0;              // fivebar_avr_enc (int32[2]) in data space; 0 if absent
+  uint16_t enc_err_addr = 0;          // fivebar_avr_enc_err (uint8[2]); 0 if absent
   uint16_t stats_addr = 0;
   uint16_t end_addr = 0;              // _end: first byte above .bss/.noinit (stack paint starts)
   // MPU-6050
@@ -125,6 +130,15 @@ struct Harness {
   bool imu_present = true;
   bool imu_stuck = false;             // inject imu_stuck: the data registers stop updating
   bool enc_cut[2] = {false, false};   // inject encoder_cut J: no edges on that joint's pins
+  bool i2c_stuck = false;             // inject i2c_stuck: the slave holds SDA/SCL low
+  avr_io_write_t twcr_write = nullptr;  // simavr's own TWCR handler (ours wraps it, same param)
+  uint64_t i2c_held_writes = 0;       // TWCR writes the held bus left without effect
+  // inject encoder_noise J RATE: XOR mask over joint J's true A/B levels (3 = both lines
+  // flipped: an impossible transition each way; 1 = A alone: a short glitch)
+  double noise_rate[2] = {0, 0};
+  uint8_t noise_mask[2] = {0, 0};
+  uint8_t noise_step[2] = {0, 0};
+  uint64_t noise_impossible[2] = {0, 0}, noise_glitches[2] = {0, 0};
   uint64_t imu_reads = 0;
   bool estop = false;
   double edge_rate = 0;      // > 0: synthetic encoders at this many edges/s (both), not the plant
@@ -277,7 +291,7 @@ void sync_external(char port) {
     ext.mask = (uint8_t)(0x0F << b.enc_shift);
     for (int j = 0; j < 2; ++j) {
       uint8_t ph = (uint8_t)(H.emitted[j] & 3);
-      ext.value |= (uint8_t)((kGrayA[ph] | (kGrayB[ph] << 1)) << (b.enc_shift + 2 * j));
+      ext.value |= (uint8_t)(((kGrayA[ph] | (kGrayB[ph] << 1)) ^ H.noise_mask[j]) << (b.enc_shift + 2 * j));
     }
   }
   if (port == b.estop_port) {
@@ -290,8 +304,38 @@ void sync_external(char port) {
 void set_enc_pins(int j) {
   uint8_t ph = (uint8_t)(H.emitted[j] & 3);
   sync_external(H.board->enc_port);
-  avr_raise_irq(H.enc_irq[2 * j], kGrayA[ph]);
-  avr_raise_irq(H.enc_irq[2 * j + 1], kGrayB[ph]);
+  avr_raise_irq(H.enc_irq[2 * j], kGrayA[ph] ^ (H.noise_mask[j] & 1));
+  avr_raise_irq(H.enc_irq[2 * j + 1], kGrayB[ph] ^ (H.noise_mask[j] >> 1));
+}
+
+// Encoder noise on joint j, period 2 / rate: both lines flip (impossible transition), 20 us
+// later both flip back (another); half a period on, line A alone flips for 20 us (a glitch
+// the ISR counts +-1 and back).  True edges meanwhile are XORed with the mask, as noise
+// on the wire would be.
+const uint32_t kGlitchCycles = 320;  // 20 us
+avr_cycle_count_t noise_timer(avr_t*, avr_cycle_count_t when, void* param) {
+  const int j = (int)(intptr_t)param;
+  if (H.noise_rate[j] <= 0) { H.noise_mask[j] = 0; set_enc_pins(j); return 0; }
+  const uint32_t half = (uint32_t)(kFreq / H.noise_rate[j]);  // cycles between impossible transitions
+  const uint8_t step = H.noise_step[j];
+  H.noise_step[j] = (uint8_t)((step + 1) & 3);
+  static const uint8_t kMask[4] = {3, 0, 1, 0};
+  H.noise_mask[j] = kMask[step];
+  if (step < 2) ++H.noise_impossible[j];
+  if (step == 2) ++H.noise_glitches[j];
+  set_enc_pins(j);
+  // 0: flip both (hold 20 us), 1: back (wait), 2: A alone (hold 20 us), 3: back (wait)
+  const uint32_t wait = (step & 1) ? (half > kGlitchCycles ? half - kGlitchCycles : 1) : kGlitchCycles;
+  return when + wait;
+}
+
+void set_noise(int j, double rate) {
+  avr_cycle_timer_cancel(H.avr, noise_timer, (void*)(intptr_t)j);
+  H.noise_rate[j] = rate;
+  H.noise_mask[j] = 0;
+  H.noise_step[j] = 0;
+  set_enc_pins(j);
+  if (rate > 0) avr_cycle_timer_register(H.avr, kGlitchCycles, noise_timer, (void*)(intptr_t)j);
 }
 
 // Before each new edge of joint j the firmware must have counted all earlier ones
@@ -301,6 +345,7 @@ uint32_t g_seen_fw_ticks = 0;             // firmware tick counter at the last t
 avr_cycle_count_t g_fw_ticked_at = 0;     // cycle at which it last advanced
 void check_lost(int j) {
   if (!H.enc_addr) return;
+  if (H.noise_rate[j] > 0 || H.noise_mask[j]) return;  // noise corrupts counts on purpose
   // A firmware that is not ticking is rebooting (watchdog or reset): it counts nothing then.
   if (H.rebase_pending) return;
   if (H.stats_addr && (H.avr->cycle - g_fw_ticked_at > 2 * kCyclesPerTick ||
@@ -361,6 +406,21 @@ void twi_hook(avr_irq_t*, uint32_t value, void*) {
     avr_raise_irq(in, avr_twi_irq_msg(TWI_COND_READ, v.u.twi.addr, d));
     H.mpu_ptr = (H.mpu_ptr + 1) & 0x7F;
   }
+}
+
+// A slave holding the bus (inject i2c_stuck): a START waits for a free bus, a byte for SCL,
+// so the TWI never raises TWINT; the MCU still clears TWINT (writing 1), and disabling the
+// TWI (TWEN = 0, the firmware's timeout and recovery) resets the module as on the chip.
+void twcr_hook(avr_t* avr, avr_io_addr_t addr, uint8_t v, void* param) {
+  const uint8_t kTwint = 0x80, kTwen = 0x04;
+  if (!H.i2c_stuck || !(v & kTwen)) {
+    H.twcr_write(avr, addr, v, param);
+    return;
+  }
+  const uint8_t still = (avr->data[addr] & kTwint) && !(v & kTwint) ? kTwint : 0;
+  if (v & kTwint) avr_clear_interrupt(avr, &((avr_twi_t*)param)->twi);
+  avr->data[addr] = (uint8_t)((v & (uint8_t)~kTwint) | still);
+  ++H.i2c_held_writes;
 }
 
 // ---- the plant, every 100 us of AVR time ----------------------------------------------
@@ -446,6 +506,7 @@ void rearm_after_reset() {
       while (H.pending[j]) edge_timer(H.avr, H.avr->cycle, (void*)(intptr_t)j);
     }
     if (H.rxq_len) avr_cycle_timer_register(H.avr, kUartByteCycles, uart_rx_timer, nullptr);
+    for (int j = 0; j < 2; ++j) set_noise(j, H.noise_rate[j]);  // (sets the pins too)
     for (int j = 0; j < 2; ++j) set_enc_pins(j);
     // The restarted firmware counts from 0 once its interrupts are on (after fw_init):
     // edges while it boots are the position a reset loses, not edges the ISR missed.
@@ -495,6 +556,8 @@ uint64_t tick_now() { return H.avr->cycle / kCyclesPerTick; }
 
 void print_stats(FILE* f) {
   FwStats s = read_fw_stats();  // lost edges: checked before each edge, never with one in flight
+  unsigned enc_err[2] = {0, 0};  // fivebar_avr_enc_err (hal::encoder_errors), if the ELF has it
+  if (H.enc_err_addr) { enc_err[0] = H.avr->data[H.enc_err_addr]; enc_err[1] = H.avr->data[H.enc_err_addr + 1]; }
   double sim_s = (H.avr->cycle - H.start_cycle) / (double)kFreq;
   double wall = wall_s() - H.wall_start_s;
   double load = H.avr->cycle > H.start_cycle
@@ -508,6 +571,8 @@ void print_stats(FILE* f) {
           "\"uart_overruns\": %u, \"uart_rx_dropped\": %u, \"uart_rx_refused\": %llu, "
           "\"uart_rx_bytes\": %llu, \"uart_tx_bytes\": %llu, \"pty_dropped\": %llu, "
           "\"imu_reads\": %llu, \"i2c_nacks\": %u, \"i2c_errors\": %u, \"i2c_timeouts\": %u, "
+          "\"i2c_recoveries\": %u, \"i2c_held_writes\": %llu, \"enc_errors\": [%u, %u], "
+          "\"noise_impossible\": [%llu, %llu], \"noise_glitches\": [%llu, %llu], "
           "\"mcusr\": %u, \"stats_symbol\": %s, \"motors_enabled\": %d, \"duty\": [%.4f, %.4f], \"stack_free_min\": %ld, \"wakeups\": %llu, \"cpu_load\": %.4f, \"load_samples\": %llu, \"resets\": %llu}\n",
           H.board->name, (unsigned long long)tick_now(), (unsigned long long)H.avr->cycle, sim_s, wall,
           wall > 0 ? sim_s / wall : 0.0, s.tick_count, s.tick_cycles_min,
@@ -516,7 +581,10 @@ void print_stats(FILE* f) {
           (long long)H.lost_edges, s.enc_errors, (unsigned long long)H.edges, s.uart_overruns,
           s.uart_rx_dropped, (unsigned long long)H.uart_rx_refused, (unsigned long long)H.rx_bytes,
           (unsigned long long)H.tx_bytes, (unsigned long long)H.pty_dropped,
-          (unsigned long long)H.imu_reads, s.i2c_nacks, s.i2c_errors, s.i2c_timeouts, s.mcusr,
+          (unsigned long long)H.imu_reads, s.i2c_nacks, s.i2c_errors, s.i2c_timeouts, s.i2c_recoveries,
+          (unsigned long long)H.i2c_held_writes, enc_err[0], enc_err[1],
+          (unsigned long long)H.noise_impossible[0], (unsigned long long)H.noise_impossible[1],
+          (unsigned long long)H.noise_glitches[0], (unsigned long long)H.noise_glitches[1], s.mcusr,
           H.stats_addr ? "true" : "false", H.plant->state().enabled ? 1 : 0, H.plant->state().duty[0],
           H.plant->state().duty[1], stack_free_min(), (unsigned long long)H.wakeups,
           H.samples ? (double)H.samples_busy / (double)H.samples : 0.0, (unsigned long long)H.samples, (unsigned long long)H.resets);
@@ -627,6 +695,16 @@ bool handle_command(char* line) {
     if (!strcmp(a1, "estop")) { set_estop(v1 != 0); printf("ok\n"); }
     else if (!strcmp(a1, "imu_absent")) { H.imu_present = v1 == 0; printf("ok\n"); }
     else if (!strcmp(a1, "imu_stuck")) { H.imu_stuck = v1 != 0; printf("ok\n"); }
+    else if (!strcmp(a1, "i2c_stuck")) {
+      H.i2c_stuck = n < 3 || (strcmp(a2, "off") != 0 && (strcmp(a2, "on") == 0 || v1 != 0));
+      printf("ok\n");
+    } else if (!strcmp(a1, "encoder_noise")) {
+      char* e3 = nullptr;
+      const double rate = n >= 4 ? strtod(a3, &e3) : -1.0;
+      if (n < 4 || *end || v1 < 0 || v1 > 1 || *e3 || !(rate >= 0.0) || rate > 1e5)
+        printf("err usage: inject encoder_noise J RATE_PER_S (J = 0 or 1, 0 <= RATE <= 1e5)\n");
+      else { set_noise((int)v1, rate); printf("ok\n"); }
+    }
     else if (!strcmp(a1, "encoder_cut")) {
       if (n < 3 || *end || v1 < 0 || v1 > 1) printf("err usage: inject encoder_cut J [0|1] (J = 0 or 1)\n");
       else { H.enc_cut[v1] = v2 != 0; printf("ok\n"); }
@@ -638,7 +716,7 @@ bool handle_command(char* line) {
       H.enc_cut[0] = H.enc_cut[1] = false;  // as the native simulator's power cycle
       do_reset(0x01);                                                // PORF
       printf("ok\n");
-    } else printf("err unknown injection %s (estop, imu_absent, imu_stuck, encoder_cut, stall, power_cycle)\n", a1);
+    } else printf("err unknown injection %s (estop, imu_absent, imu_stuck, i2c_stuck, encoder_cut, encoder_noise, stall, power_cycle)\n", a1);
   } else if (!strcmp(cmd, "state")) {
     const plant::State& st = H.plant->state();
     printf("state tick=%llu theta1_deg=%.6f theta2_deg=%.6f x_mm=%.5f z_mm=%.5f duty1=%.4f duty2=%.4f "
@@ -743,6 +821,7 @@ int main(int argc, char** argv) {
   if (profile_file) H.pc_hist = (uint32_t*)calloc(H.avr->flashend / 2u + 1u, sizeof(uint32_t));
   H.stats_addr = find_symbol(elf_path, "fivebar_avr_stats");
   H.enc_addr = find_symbol(elf_path, "fivebar_avr_enc");
+  H.enc_err_addr = find_symbol(elf_path, "fivebar_avr_enc_err");
   H.end_addr = find_symbol(elf_path, "_end");
   if (eeprom_file) load_eeprom(eeprom_file);
 
@@ -784,6 +863,12 @@ int main(int argc, char** argv) {
   avr_irq_register_notify(H.twi_irq + TWI_IRQ_OUTPUT, twi_hook, nullptr);
   avr_connect_irq(H.twi_irq + TWI_IRQ_INPUT, avr_io_getirq(H.avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT));
   avr_connect_irq(avr_io_getirq(H.avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), H.twi_irq + TWI_IRQ_OUTPUT);
+  {
+    const avr_io_addr_t twcr = 0xBC;  // TWCR on both MCUs
+    H.twcr_write = H.avr->io[AVR_DATA_TO_IO(twcr)].w.c;
+    if (!H.twcr_write) die("simavr has no TWCR handler for %s", fw.mmcu);
+    H.avr->io[AVR_DATA_TO_IO(twcr)].w.c = twcr_hook;
+  }
 
   // Plant
   plant::Params params;

@@ -402,8 +402,8 @@ def scenario_imu_absent(tmp: Path, fixed, traj, board: str | None = None) -> dic
 
 
 def scenario_imu_fails_mid_run(tmp: Path, fixed, traj, board: str | None = None) -> dict[str, Any]:
-    """The MPU-6050 stops answering mid-run (NACK: power or wire lost).  The simulator has no
-    stuck-bus (SDA held low) injection yet; the fuzz target covers that path (I2C_STUCK)."""
+    """The MPU-6050 stops answering mid-run (NACK: power or wire lost).  A bus the slave holds
+    (transfers that never finish) is scenario_i2c_stuck."""
     rig = Rig(tmp, fixed, traj, board=board)
     try:
         rig.start()
@@ -421,6 +421,163 @@ def scenario_imu_fails_mid_run(tmp: Path, fixed, traj, board: str | None = None)
             "reaction_ms": rig.truth_tick(lost[0].tick) - t_inj if lost else None, "state": st["state"],
             "imu_errors": st["imu_errors"], "telemetry_contiguous": bool(np.all(np.diff(ticks) == 1)),
             "frames": int(ticks.size), "fresh_samples_after_loss": len(fresh_after)}
+
+
+def _sim_stats(rig: Rig) -> dict[str, Any]:
+    """The simulator's own counters: the harness's JSON line, or the native key=value line."""
+    import json
+    line = rig.sim.command("stats")
+    if rig.sim.avr_board:
+        return json.loads(line)
+    return {k: (v if "," in v or "." in v else int(v)) for k, v in (kv.split("=", 1) for kv in line.split()[1:])}
+
+
+def scenario_i2c_stuck(tmp: Path, fixed, traj, board: str | None = None) -> dict[str, Any]:
+    """The IMU's slave holds the I2C bus mid-run (SDA/SCL low: a transfer the firmware starts
+    never completes), then lets go.  Expected (firmware/core/src/imu.cpp, hal_avr.cpp): the tick
+    never waits for the bus, IMU_LOST names a timeout (value 4) within kImuBusyTicks = 3 ticks,
+    telemetry drops FL_IMU_OK / FL_IMU_NEW, a retry (i2c_recover + re-init) every 250 ticks,
+    the motion goes on (the IMU is not in the control loop), and after the release IMU_OK
+    comes back within one retry period."""
+    rig = Rig(tmp, fixed, traj, board=board)
+    try:
+        rig.start(cycles=2)
+        rig.dev.wait(0.3)
+        s0 = _sim_stats(rig)
+        st0 = rig.dev.status()
+        t_inj = rig.inject("inject i2c_stuck 1")
+        rig.dev.wait(0.8)
+        st_stuck = rig.dev.status()
+        s1 = _sim_stats(rig)
+        t_rel = rig.inject("inject i2c_stuck 0")
+        rig.dev.wait(0.6)
+        st_end = rig.dev.status()
+        s2 = _sim_stats(rig)
+        events = [e for e, _ in rig.dev.events]
+        tel = list(rig.telemetry())
+    finally:
+        rig.close()
+    inj_core = t_inj - rig.core_offset
+    rel_core = t_rel - rig.core_offset
+    lost = [e for e in events if e.kind == int(M.EventKind.IMU_LOST) and e.tick > inj_core]
+    back = [e for e in events if e.kind == int(M.EventKind.IMU_OK) and e.tick > rel_core]
+    during = [t for t in tel if lost and lost[0].tick < t.tick <= rel_core]
+    ticks = np.array([t.tick for t in tel])
+    new = np.array([t.tick for t in tel if t.flags & int(M.Flags.IMU_NEW)])
+    gaps = np.diff(new) if new.size > 1 else np.zeros(0, np.int64)
+    running = [t for t in tel if t.state == RUNNING]
+    # the motion went on: setpoints bit-exact with the plan through the whole stuck window
+    t0 = running[0].tick
+    idx = np.array([t.tick - t0 for t in running])
+    sp = np.array([t.sp for t in running], dtype=np.int64)
+    pred = fixed.predict_setpoints(2)
+    pos = np.array([t.pos for t in running if inj_core < t.tick <= rel_core], dtype=np.float64)
+    # the host's record of it: the session log's IMU health names the gap
+    from fivebar_host.analysis import analyze_log
+    write_log(tmp / "stuck.mcap", tel, traj)
+    log_imu = analyze_log(tmp / "stuck.mcap").summary["imu"]
+    out = {"inject_tick": t_inj, "release_tick": t_rel,
+           "reaction_ms": rig.truth_tick(lost[0].tick) - t_inj if lost else None,
+           "lost_value": int(lost[0].value) if lost else None, "lost_events": len(lost),
+           "recovery_ms": rig.truth_tick(back[0].tick) - t_rel if back else None,
+           "stale_frames_flag_ok": sum(1 for t in during if t.flags & int(M.Flags.IMU_OK)),
+           "stale_frames_flag_new": sum(1 for t in during if t.flags & int(M.Flags.IMU_NEW)),
+           "stale_frames": len(during), "longest_sample_gap_ticks": int(gaps.max()) if gaps.size else None,
+           "imu_errors_during": st_stuck["imu_errors"] - st0["imu_errors"],
+           "imu_errors_after": st_end["imu_errors"] - st_stuck["imu_errors"],
+           "state_stuck": st_stuck["state"], "state_end": st_end["state"], "fault_end": st_end["fault"],
+           "overruns": st_end["overruns"], "tick_cycles_max": st_end["tick_cycles_max"],
+           "telemetry_contiguous": bool(np.all(np.diff(ticks) == 1)),
+           "setpoints_bit_exact": bool(idx.max() < pred.shape[0] and np.array_equal(sp, pred[idx])),
+           "moved_while_stuck_counts": float(np.ptp(pos, axis=0).max()) if pos.size else 0.0,
+           "fresh_after_release": int(np.count_nonzero(new > rel_core)),
+           "log_imu_gaps": log_imu["gaps"], "log_longest_gap_ticks": log_imu["longest_gap_ticks"],
+           "log_imu_frozen": log_imu["frozen"]}
+    if board is None:
+        out["hung_ticks"] = s1["i2c_hung_ticks"] - s0["i2c_hung_ticks"]
+        out["recoveries_during"] = s1["i2c_recoveries"] - s0["i2c_recoveries"]
+    else:
+        out["hung_ticks"] = None
+        out["held_twcr_writes"] = s1["i2c_held_writes"] - s0["i2c_held_writes"]
+        out["recoveries_during"] = s1["i2c_recoveries"] - s0["i2c_recoveries"]
+        out["hal_timeouts_during"] = s1["i2c_timeouts"] - s0["i2c_timeouts"]
+        out["avr_tick_cycles_max"] = s2["tick_cycles_max"]
+        out["avr_tick_reentries"] = s2["tick_reentries"]
+    return out
+
+
+def scenario_encoder_noise(tmp: Path, fixed, traj, rate_per_s: float = 100.0, joint: int = 0,
+                           board: str | None = None) -> dict[str, Any]:
+    """Noise on one encoder's lines mid-run: ``rate_per_s`` impossible transitions (both lines at
+    once) per second plus single-line glitches (inject encoder_noise J RATE).  The contract
+    (supervisor): >= 100 impossible transitions/s on a joint latch ENCODER naming that joint
+    within 50 ms, motors off in that tick."""
+    rig = Rig(tmp, fixed, traj, board=board)
+    try:
+        rig.start()
+        rig.dev.wait(0.3)
+        s0 = _sim_stats(rig)
+        t_inj = rig.inject(f"inject encoder_noise {joint} {rate_per_s:g}")
+        rig.dev.wait(0.2)
+        s1 = _sim_stats(rig)
+        rig.inject(f"inject encoder_noise {joint} 0")
+        fault = rig.first_fault_tick(t_inj - rig.core_offset)
+        st = rig.dev.status()
+    finally:
+        truth = rig.close()
+    off = truth.first_off(t_inj)
+    if board is None:
+        injected = s1[f"enc_noise{joint}"] - s0[f"enc_noise{joint}"]
+        counted = (s1[f"enc_errors{joint}"] - s0[f"enc_errors{joint}"]) & 0xFF
+        other = (s1[f"enc_errors{1 - joint}"] - s0[f"enc_errors{1 - joint}"]) & 0xFF
+    else:
+        injected = s1["noise_impossible"][joint] - s0["noise_impossible"][joint]
+        counted = (s1["enc_errors"][joint] - s0["enc_errors"][joint]) & 0xFF
+        other = (s1["enc_errors"][1 - joint] - s0["enc_errors"][1 - joint]) & 0xFF
+    return {"inject_tick": t_inj, "rate_per_s": rate_per_s, "joint": joint,
+            "injected_impossible": injected, "counted_by_hal": counted, "counted_other_joint": other,
+            "window_ticks": int(s1["tick"]) - int(s0["tick"]),
+            "fault": st["fault"], "fault_joint": st["fault_joint"], "state": st["state"],
+            "reaction_ms": None if fault is None else rig.truth_tick(fault[0]) - t_inj,
+            "motors_off_ms": None if off is None else off - t_inj}
+
+
+def scenario_imu_frozen(tmp: Path, fixed, traj, board: str | None = None) -> dict[str, Any]:
+    """The MPU-6050's data registers stop updating mid-run (inject imu_stuck: it still answers,
+    with the same 14 bytes).  The firmware sees fresh samples; the host's analysis must flag the
+    bit-identical run.  Returns the analysis of the recorded log and of the CLI's --json."""
+    rig = Rig(tmp, fixed, traj, board=board)
+    try:
+        rig.start()
+        rig.dev.wait(0.4)
+        t_inj = rig.inject("inject imu_stuck 1")
+        rig.dev.wait(0.3)
+        t_rel = rig.inject("inject imu_stuck 0")
+        rig.dev.wait(0.5)
+        tel = list(rig.telemetry())
+    finally:
+        rig.close()
+    log = tmp / "frozen.mcap"
+    write_log(log, tel, traj)
+    from fivebar_host.analysis import analyze_log
+    imu = analyze_log(log).summary["imu"]
+    return {"inject_tick": t_inj, "release_tick": t_rel, "inject_core_tick": t_inj - rig.core_offset,
+            "release_core_tick": t_rel - rig.core_offset, "imu": imu, "log": str(log)}
+
+
+def write_log(path: Path, tel: list[M.Telemetry], traj: dict[str, Any]) -> None:
+    """A session log of the rig's telemetry (the fields the session recorder writes)."""
+    import json
+    from fivebar_host.link.recorder import Recorder
+    names = {int(v): v.name for v in M.State}
+    from fivebar_host.design import PAPER_DESIGN
+    with Recorder(path) as rec:
+        # the analysis reads the design from traj.json (the planner writes it; this one is hand-made)
+        rec.add_attachment("traj.json", json.dumps({"design": PAPER_DESIGN.to_dict(), **traj}).encode())
+        for t in tel:
+            rec.add_telemetry({"tick": t.tick, "state": names[t.state], "flags": t.flags, "fault": t.fault,
+                               "sp_q16": list(t.sp), "pos_counts": list(t.pos), "pwm": list(t.pwm),
+                               "accel_raw": list(t.accel), "gyro_raw": list(t.gyro), "imu_tick": t.imu_tick})
 
 
 def scenario_bad_frames(tmp: Path, fixed, traj, board: str | None = None) -> dict[str, Any]:
@@ -674,16 +831,21 @@ def test_stall_raises_following_error_within_20_ms(tmp_path, fast_traj, board):
 def test_stall_in_a_slow_motion_trips_when_the_error_reaches_the_limit(tmp_path, fixed, traj, ferr_limit_deg):
     # At 28 deg/s (0.128 counts/tick) a following-error check cannot be faster than (L - e0)/v:
     # 35 ms at 1 degree, 280 ms at DeviceConfig's default 8 degrees (docs/safety.md: H-STALL).
-    # The encoder-stall check (|duty| > 400 for 150 ticks without a count) may come first.
+    # The supervisor's stall rule comes first: the setpoint 2 counts away from where the count
+    # last changed, the error 2 counts on that side, |duty| > 400 -> FOLLOWING_ERROR + ENCODER
+    # (a stall and a cut encoder wire look alike), i.e. within about 3 counts of travel.
     r = scenario_stall(tmp_path, fixed, traj, ferr_limit_deg=ferr_limit_deg)
-    assert r["fault_joint"] == 0 and len(r["fault"]) == 1, r
-    limit = ferr_limit_deg * COUNTS_PER_DEG
-    bound = (limit + 2.0) / r["speed_counts_per_tick"] + 3      # e0 >= -2 counts of tracking lag
-    assert r["reaction_ms"] is not None and r["reaction_ms"] <= bound, r
+    assert r["fault_joint"] == 0, r
+    v = r["speed_counts_per_tick"]
+    assert r["reaction_ms"] is not None, r
     if r["fault"] == ["FOLLOWING_ERROR"]:
-        assert r["reaction_ms"] >= (limit - 2.0) / r["speed_counts_per_tick"] * 0.8, r   # not spurious
-    else:   # the encoder check: the setpoint travelled with high duty and no count at all
-        assert r["fault"] == ["ENCODER"] and r["reaction_ms"] >= 1, r
+        limit = ferr_limit_deg * COUNTS_PER_DEG
+        assert (limit - 2.0) / v * 0.8 <= r["reaction_ms"] <= (limit + 2.0) / v + 3, r   # not spurious
+    else:   # the stall rule: kEncoderStallTravel (3) counts of travel after the last count,
+        # plus up to one count of lag and 3 ticks; the 20 ms figure against speed is a
+        # benchmark (bench/bench_stall.py, docs/safety.md H-STALL), not asserted at one phase
+        assert sorted(r["fault"]) == ["ENCODER", "FOLLOWING_ERROR"], r
+        assert 1 <= r["reaction_ms"] <= 4.0 / v + 3, r
     assert r["motors_off_ms"] == r["reaction_ms"], r
 
 
@@ -721,6 +883,122 @@ def test_imu_failing_mid_run_is_reported_within_a_few_ticks(tmp_path, fixed, tra
     assert r["lost_event_tick"] is not None and 0 <= r["reaction_ms"] <= 5, r   # kImuBusyTicks = 3
     assert r["state"] == "RUNNING" and r["imu_errors"] >= 1 and r["fresh_samples_after_loss"] == 0, r
     assert r["telemetry_contiguous"], r
+
+
+@pytest.mark.parametrize("board", BOARDS)
+def test_stuck_i2c_bus_is_reported_never_stalls_the_tick_and_recovers(tmp_path, fixed, traj, board):
+    r = scenario_i2c_stuck(tmp_path, fixed, traj, board=board)
+    # named cause (4 = the transfer timed out, not a NACK) within kImuBusyTicks = 3 ticks (+1 for
+    # the transfer that was in flight at the injection)
+    assert r["reaction_ms"] is not None and 0 <= r["reaction_ms"] <= 5 and r["lost_value"] == 4, r
+    assert r["lost_events"] == 1, r           # one loss reported, the retries only counted
+    assert r["stale_frames"] > 700 and r["stale_frames_flag_ok"] == 0 and r["stale_frames_flag_new"] == 0, r
+    # the loss, then a retry (i2c_recover + re-init) every 250 ticks while held: 3 more in the
+    # 800 ms, each one counted
+    assert 3 <= r["imu_errors_during"] <= 5 and 2 <= r["recoveries_during"] <= 4, r
+    assert r["longest_sample_gap_ticks"] >= 790, r
+    # and the log says so: one gap as long, not mistaken for frozen data
+    assert r["log_imu_gaps"] == 1 and r["log_longest_gap_ticks"] >= 790 and not r["log_imu_frozen"], r
+    # the tick never waited for the bus; the motion went on, bit-exact, with no fault
+    assert r["overruns"] == 0 and r["telemetry_contiguous"], r
+    assert r["state_stuck"] == "RUNNING" and r["fault_end"] == [] and r["setpoints_bit_exact"], r
+    assert r["moved_while_stuck_counts"] > 20, r
+    # released: the next retry finds the bus free and IMU_OK comes back
+    assert r["recovery_ms"] is not None and r["recovery_ms"] <= 260 and r["fresh_after_release"] > 100, r
+    if board is None:
+        assert r["hung_ticks"] >= 9, r       # the started transfers really hung (3 ticks per retry)
+    else:
+        assert r["held_twcr_writes"] >= 3 and r["avr_tick_cycles_max"] < 16000 and r["avr_tick_reentries"] == 0, r
+
+
+@pytest.mark.parametrize("board", BOARDS)
+def test_encoder_noise_reaches_the_encoder_error_counter(tmp_path, fixed, traj, board):
+    """The injection itself: impossible transitions reach hal::encoder_errors of that joint only
+    (on simavr through the real pin-change ISR)."""
+    r = scenario_encoder_noise(tmp_path, fixed, traj, rate_per_s=100.0, board=board)
+    expected = r["rate_per_s"] * r["window_ticks"] / 1000.0
+    # +- one pair (simavr) or one tick's rounding (native): where the window cuts the pattern
+    assert abs(r["injected_impossible"] - expected) <= 3, str(r)
+    assert r["counted_by_hal"] == r["injected_impossible"] % 256 and r["counted_other_joint"] == 0, str(r)
+
+
+@pytest.mark.parametrize("board", BOARDS)
+def test_encoder_noise_latches_an_encoder_fault_within_50_ms(tmp_path, fixed, traj, board):
+    """Contract of the supervisor's encoder-noise rule: >= 100 impossible transitions/s on one joint
+    latch ENCODER naming that joint within 50 ms, motors off in the fault tick.  (Fails until the
+    supervisor counts hal::encoder_errors.)"""
+    r = scenario_encoder_noise(tmp_path, fixed, traj, rate_per_s=100.0, joint=0, board=board)
+    assert r["state"] == "FAULT" and "ENCODER" in r["fault"] and r["fault_joint"] == 0, r
+    assert r["reaction_ms"] is not None and 0 <= r["reaction_ms"] <= 50, r
+    assert r["motors_off_ms"] is not None and r["motors_off_ms"] <= r["reaction_ms"] + 1, r
+
+
+@pytest.mark.parametrize("board", BOARDS)
+def test_frozen_imu_data_are_flagged_by_the_analysis(tmp_path, fixed, traj, board, capsys):
+    import json
+    from fivebar_host.cli.main import main
+    r = scenario_imu_frozen(tmp_path, fixed, traj, board=board)
+    imu = r["imu"]
+    # one frozen run, covering the 300 ms of the injection (the transfer in flight may add one)
+    assert imu["frozen"] and imu["frozen_runs"] == 1 and not imu["reliable"], imu
+    assert 295 <= imu["longest_frozen_samples"] <= 303, imu
+    assert abs(imu["first_frozen_tick"] - r["inject_core_tick"]) <= 3, (imu, r)
+    assert imu["gaps"] == 0, imu             # frozen is not lost: a sample every tick
+    assert main(["analyze", r["log"], "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["imu"]["frozen"] and out["imu"]["frozen_runs"] == 1, out["imu"]
+
+
+@pytest.mark.parametrize("board", BOARDS)
+def test_session_summary_reports_frozen_imu_data(tmp_path, fixed, traj, board):
+    """run_session's result (what `fivebar-host run/demo --json` print) carries the IMU health:
+    live data are clean, 300 ms of imu_stuck during the run are one frozen run."""
+    from fivebar_host.link.session import run_session
+    if board is None:
+        sim = NativeSim(lockstep=True)
+    else:
+        sim = NativeSim(lockstep=True, avr_board=board, extra_args=["--elf", avr_elf(board)])
+    marks: dict[str, int] = {}
+
+    def progress(done: int, total: int, rms) -> None:
+        if done >= 300 and "on" not in marks:
+            marks["on"] = done
+            assert sim.command("inject imu_stuck 1") == "ok"
+        elif done >= 600 and "off" not in marks:
+            marks["off"] = done
+            assert sim.command("inject imu_stuck 0") == "ok"
+
+    try:
+        dev = Device(sim.port, SimClock(sim, max_step_ticks=5), heartbeat_s=0.02)
+        cfg = DeviceConfig(heartbeat_timeout_ms=100).for_plan(traj)
+        res = run_session(dev, fixed=fixed, config=cfg, cycles=1, traj=traj, progress=progress)
+        dev.close()
+    finally:
+        sim.close()
+    imu = res.to_dict()["imu"]
+    held = marks["off"] - marks["on"]      # running ticks between the two injections
+    assert imu["frozen"] and imu["frozen_runs"] == 1, imu
+    assert abs(imu["longest_frozen_samples"] - held) <= 3 and imu["gaps"] == 0, (imu, marks)
+
+
+def test_imu_health_counts_frozen_runs_and_gaps():
+    """imu_health on hand-made samples: noise never repeats, a held value does, a gap is a gap."""
+    from fivebar_host.analysis import imu_health
+    rng = np.random.default_rng(3)
+    n = 400
+    acc = rng.normal(0, 50, (n, 3)).round()
+    gyr = rng.normal(0, 7, (n, 3)).round()
+    ticks = np.arange(n) + 1000
+    h = imu_health(ticks, acc, gyr)
+    assert not h["frozen"] and h["frozen_runs"] == 0 and h["gaps"] == 0, h
+    acc[100:140] = acc[100]
+    gyr[100:140] = gyr[100]                  # 40 identical samples from tick 1100
+    acc[300:303] = acc[300]
+    gyr[300:303] = gyr[300]                  # 3: below the threshold of 5
+    ticks[200:] += 50                        # 50 ticks without a sample
+    h = imu_health(ticks, acc, gyr)
+    assert h["frozen_runs"] == 1 and h["longest_frozen_samples"] == 40 and h["first_frozen_tick"] == 1100, h
+    assert h["gaps"] == 1 and h["gap_ticks"] == 50 and h["longest_gap_ticks"] == 50, h
 
 
 @pytest.mark.parametrize("board", BOARDS)

@@ -15,7 +15,10 @@ From a fivebar MCAP log (``/fivebar/telemetry`` plus the ``traj.json`` attachmen
   cycle by cycle over the flexion -> extension half as the paper does, each curve offset to zero
   at the start of the cycle (paper section 3.3, Fig 14);
 * the error per cycle (Fig 14b) and the lag the bar's friction causes (the delay that best lines
-  zeta_y up with zeta_yT, per cycle).
+  zeta_y up with zeta_yT, per cycle);
+* the IMU's health (:func:`imu_health`): gaps in its samples (lost, a stuck bus) and runs of
+  bit-identical samples (frozen data: a real MPU-6050's noise of several LSB never repeats all
+  six axes for long, so such a run is a sensor or driver fault, not a still bar).
 
 Sensor frame (plant/src/plant.cpp, the paper's mounting): y along the bar's axis towards the
 viewer, z up and x to the left at bar angle 0, so a counter-clockwise turn of the bar is a
@@ -37,7 +40,8 @@ from .errors import InputError
 from .kinematics import Geometry, _forward_raw
 
 __all__ = ["AttitudeFilter", "filter_imu", "SessionContext", "session_context", "Session",
-           "load_session", "Analysis", "analyze", "analyze_log", "zeta_t_from_setpoints"]
+           "load_session", "Analysis", "analyze", "analyze_log", "zeta_t_from_setpoints",
+           "imu_health"]
 
 ACCEL_LSB_PER_G = 16384.0      # MPU-6050 +-2 g (register map 4.4)
 GYRO_LSB_PER_DPS = 131.0       # MPU-6050 +-250 deg/s (register map 4.5)
@@ -56,6 +60,13 @@ IMU_OFF_1G_FRACTION = 0.05
 REST_DPS = 3.0
 #: the plan's knots must lie this close to the default path for it to count as the desired path
 DESIRED_KNOT_TOL_MM = 1.0
+#: this many consecutive bit-identical raw samples (all six axes) count as frozen IMU data.  With
+#: the MPU-6050's noise (~50 LSB rms accel, ~7 LSB rms gyro at the firmware's 44 Hz DLPF) even one
+#: repeat of all six axes is rare; 5 in a row does not happen with a live sensor
+IMU_FROZEN_MIN_SAMPLES = 5
+#: a step between consecutive IMU samples longer than this many ticks is a gap (the firmware
+#: gives up on a transfer after 3 ticks, kImuBusyTicks)
+IMU_GAP_TICKS = 3
 
 
 # --------------------------------------------------------------------------------------------
@@ -339,6 +350,40 @@ def zeta_t_from_setpoints(x_mm: np.ndarray, z_mm: np.ndarray, tick_hz: float,
     return a[pick]
 
 
+def imu_health(sample_tick: np.ndarray, accel_raw: np.ndarray, gyro_raw: np.ndarray, *,
+               min_frozen: int = IMU_FROZEN_MIN_SAMPLES, gap_ticks: int = IMU_GAP_TICKS) -> dict[str, Any]:
+    """Gaps and frozen runs in a sequence of distinct IMU samples (one row per sample).
+
+    ``sample_tick`` (N,): the device tick each sample belongs to (increasing); ``accel_raw`` and
+    ``gyro_raw`` (N, 3): raw register values.  A frozen run is ``min_frozen`` or more consecutive
+    samples with all six values identical.  Returns JSON-ready counts: ``gaps`` (steps longer than
+    ``gap_ticks``), ``gap_ticks`` (ticks without a sample in them), ``longest_gap_ticks``,
+    ``frozen_runs``, ``frozen_samples``, ``longest_frozen_samples``, ``first_frozen_tick``
+    (the tick of the first sample of the first run, or None) and ``frozen`` (any run).  Leading
+    all-zero rows (the firmware's value before its first sample) are skipped."""
+    st = np.asarray(sample_tick, dtype=np.int64).reshape(-1)
+    raw = np.concatenate([np.asarray(accel_raw).reshape(-1, 3), np.asarray(gyro_raw).reshape(-1, 3)], axis=1)
+    if raw.shape[0] != st.size:
+        raise InputError(f"imu_health: {st.size} ticks but {raw.shape[0]} samples")
+    # before its first sample the firmware reports zeros (Imu::reset) stamped tick 0: not a sample
+    first = int(np.argmax(np.any(raw != 0, axis=1))) if np.any(raw != 0) else st.size
+    st, raw = st[first:], raw[first:]
+    step = np.diff(st)
+    gap = step > int(gap_ticks)
+    same = np.all(raw[1:] == raw[:-1], axis=1) if st.size > 1 else np.zeros(0, bool)
+    # runs of True in `same`: a run of k equal steps is k + 1 identical samples
+    edges = np.diff(np.concatenate([[0], same.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    lengths = ends - starts + 1
+    keep = lengths >= int(min_frozen)
+    return {"gaps": int(np.count_nonzero(gap)), "gap_ticks": int(np.sum(step[gap] - 1)),
+            "longest_gap_ticks": int(step[gap].max() - 1) if np.any(gap) else 0,
+            "frozen_runs": int(np.count_nonzero(keep)), "frozen_samples": int(lengths[keep].sum()),
+            "longest_frozen_samples": int(lengths[keep].max()) if np.any(keep) else 0,
+            "first_frozen_tick": int(st[starts[keep][0]]) if np.any(keep) else None,
+            "frozen": bool(np.any(keep)), "frozen_min_samples": int(min_frozen)}
+
+
 def _best_lag(zy: np.ndarray, zt: np.ndarray, start: int, n: int, max_lag: int) -> int:
     """Delay d (ticks) that best explains zy as zt delayed: minimizes the spread of
     zy[start+d : start+n] - zt[start : start+n-d] (both on the same branch)."""
@@ -488,7 +533,9 @@ def analyze(sess: Session, *, bias: str = "rest", min_rest_samples: int = 20) ->
         per_cycle.append(row)
     n_sat = int(np.count_nonzero(np.any(np.abs(sess.gyro_raw[new]) >= GYRO_SATURATION_RAW, axis=1)))
     n_off = int(np.count_nonzero(np.abs(np.linalg.norm(acc, axis=1) - 1.0) > ACCEL_OFF_1G))
-    reliable = n_sat == 0 and n_off <= IMU_OFF_1G_FRACTION * max(1, gyro.shape[0])
+    health = imu_health(st, sess.accel_raw[new], sess.gyro_raw[new])
+    # frozen data carry no motion at all: no angle from them can be trusted either
+    reliable = n_sat == 0 and n_off <= IMU_OFF_1G_FRACTION * max(1, gyro.shape[0]) and not health["frozen"]
     zeta_rms = [r["zeta_rms_error_deg"] for r in per_cycle if "zeta_rms_error_deg" in r]
     lags = [r["lag_s"] for r in per_cycle if "lag_s" in r]
     summary: dict[str, Any] = {
@@ -509,7 +556,7 @@ def analyze(sess: Session, *, bias: str = "rest", min_rest_samples: int = 20) ->
                 # a saturated gyro (beyond +-250 deg/s) or a specific force far from 1 g (large
                 # linear accelerations) is where no attitude filter can be trusted
                 "gyro_saturated_samples": n_sat, "accel_off_1g_samples": n_off,
-                "reliable": bool(reliable),
+                "reliable": bool(reliable), **health,
                 "gyro_bias_dps": b.tolist(), "bias_handling": bias_src,
                 "filter": "imufusion (Fusion AHRS), gain 0.5, no magnetometer"},
         "faults": [",".join(f.get("faults", [])) for f in sess.faults],

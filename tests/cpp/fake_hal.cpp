@@ -253,6 +253,12 @@ uint16_t serial_write(const uint8_t* p, uint16_t n) {
   hw.tx_len += n;
   return n;
 }
+// The fake's TX is linear: the zero-copy path (the simulator's HAL tests the other one).
+uint8_t* serial_reserve(uint16_t n) {
+  const uint32_t room = hw.tx_cap > hw.tx_len ? hw.tx_cap - hw.tx_len : 0;
+  return n <= room ? hw.tx + hw.tx_len : nullptr;
+}
+void serial_commit(uint16_t k) { hw.tx_len += k; }
 uint16_t serial_tx_free() {
   uint32_t room = hw.tx_cap > hw.tx_len ? hw.tx_cap - hw.tx_len : 0;
   return room > 0xFFFF ? 0xFFFF : static_cast<uint16_t>(room);

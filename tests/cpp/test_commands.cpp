@@ -237,16 +237,37 @@ void test_telemetry() {
     ++tele;
   }
   CHECK(tele == 10 && consecutive, "%d telemetry frames for 10 ticks", tele);
-  // A full TX buffer: telemetry is dropped and counted; the tick goes on.
+  // A full TX buffer: the snapshots wait in their ring (kTelemetryRing of them), the rest
+  // is dropped and counted; the tick goes on.  Once there is room again the waiting ones go
+  // out in order: every tick of the stretch is either delivered or counted, none is lost
+  // silently.
   const uint16_t dropped0 = fake::status().tx_dropped;
   hw.tx_cap = 20;  // less than one frame
   hw.tx_len = 0;
   const uint32_t t0 = g_core.tick;
   fake::run(100);
   CHECK_EQ(g_core.tick - t0, 100u);
+  const uint32_t t1 = g_core.tick;
   hw.tx_cap = sizeof(hw.tx);
+  fw_poll();  // the main loop finds room again
+  n = fake::drain(f, 64);
+  uint32_t first = 0;
+  tele = 0;
+  consecutive = true;
+  for (int i = 0; i < n; ++i) {
+    if (f[i].id != 0x84) continue;
+    proto::Telemetry t = proto::Telemetry();
+    proto::Telemetry::decode(f[i].payload, f[i].len, t);
+    if (tele == 0) first = t.tick;
+    else if (t.tick != last + 1) consecutive = false;
+    last = t.tick;
+    ++tele;
+  }
+  CHECK(tele == kTelemetryRing && consecutive && first <= t0 + 1,
+        "after the stall: %d frames, ticks %u..%u, consecutive %d", tele, first, last, consecutive);
   const uint16_t dropped1 = fake::status().tx_dropped;
-  CHECK(dropped1 - dropped0 == 100, "tx_dropped grew by %u, expected 100", dropped1 - dropped0);
+  CHECK(t1 - first + 1 == static_cast<uint32_t>(tele) + (dropped1 - dropped0),
+        "ticks %u..%u: %d delivered + %u counted", first, t1, tele, dropped1 - dropped0);
 }
 
 void test_imu() {

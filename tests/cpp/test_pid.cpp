@@ -5,6 +5,7 @@
 
 #include "fake_hal.h"
 #include "fivebar/pid.h"
+#include "pid_model.h"
 
 using namespace fivebar;
 
@@ -130,33 +131,10 @@ void test_feedforward() {
 }
 
 
-// ---- The README's formula in plain 64-bit arithmetic (floor divisions), as a model ----
-int64_t floor_div(int64_t a, int64_t b) {  // b > 0
-  int64_t q = a / b;
-  return (a % b != 0 && a < 0) ? q - 1 : q;
-}
-int64_t clamp64(int64_t v, int64_t lo, int64_t hi) { return v < lo ? lo : (v > hi ? hi : v); }
-
-struct Model {
-  int64_t i_q16 = 0, v_q12 = 0;
-  int16_t update(const Config& c, int j, const PidInput& in, bool& sat) {
-    const int64_t e = clamp64(floor_div(static_cast<int64_t>(in.sp_q16) - static_cast<int64_t>(in.pos) * 65536, 256),
-                              -32768, 32767);  // Q8 counts
-    const int64_t vsp = clamp64(floor_div(in.vel_q48, int64_t(1) << 36), -32768, 32767);  // Q48 -> Q12
-    const int64_t step = clamp64(in.vel, -3, 3) * 4096;
-    v_q12 += floor_div(step - v_q12, 8);
-    const int64_t verr = clamp64(vsp - v_q12, -32768, 32767);
-    int64_t u = int64_t(c.kp[j]) * e + floor_div(int64_t(c.kd[j]) * verr + int64_t(c.kff[j]) * vsp, 16);
-    if (in.gravity) u += floor_div(in.g_q20, 16);
-    const int64_t lim = c.pwm_limit[j];
-    const int64_t pre = floor_div(u + i_q16, 65536);
-    if (!((e > 0 && pre >= lim) || (e < 0 && pre < -lim)))
-      i_q16 = clamp64(i_q16 + int64_t(c.ki[j]) * e, -int64_t(c.i_limit[j]) * 256, int64_t(c.i_limit[j]) * 256);
-    const int64_t duty = floor_div(u + i_q16, 65536);
-    sat = duty >= lim || duty < -lim;
-    return static_cast<int16_t>(clamp64(duty, -lim, lim));
-  }
-};
+// ---- The README's formula in plain 64-bit arithmetic, as a model (pid_model.h) ----
+using pid_model::Model;
+using pid_model::clamp64;
+using pid_model::floor_div;
 
 uint32_t rng_state = 12345;
 uint32_t rnd() {  // LCG (Numerical Recipes constants), high bits

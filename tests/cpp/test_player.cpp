@@ -44,18 +44,18 @@ void check_player(const Case& c, int idx) {
   uint32_t mismatches = 0, first_bad = 0;
   int cycles_done = 0, run_done = 0;
   for (uint32_t k = 0; k < c.n_ticks; ++k) {
-    Setpoint s;
+    PidInput s[2];
     uint8_t ev = p.step(*t, s);
     if (ev == 1) ++cycles_done;
     if (ev == 2) ++run_done;
     for (int j = 0; j < 2; ++j) {
-      if (s.sp_q16[j] != c.sp[2 * k + j] || s.g_q20[j] != c.g[2 * k + j]) {
+      if (s[j].sp_q16 != c.sp[2 * k + j] || s[j].g_q20 != c.g[2 * k + j]) {
         if (!mismatches) first_bad = k;
         ++mismatches;
       }
     }
     if (k >= c.n_ticks - c.hold) {  // the final hold: zero velocity
-      CHECK(s.vel_q48[0] == 0 && s.vel_q48[1] == 0, "case %d tick %u: velocity in hold", idx, k);
+      CHECK(s[0].vel_q48 == 0 && s[1].vel_q48 == 0, "case %d tick %u: velocity in hold", idx, k);
     }
   }
   CHECK(mismatches == 0, "case %d: %u ticks differ from the host prediction, first at tick %u", idx,

@@ -262,10 +262,10 @@ void test_faults() {
 
   // Tick overrun: a tick that starts while the previous one still runs (re-entry).
   fake::bring_up(base());
-  g_core.busy = 1;  // as if fw_tick() were interrupted by the next timer interrupt
+  g_core.step_running = 1;  // as if fw_tick() were interrupted by the next timer interrupt
   fw_tick();
   CHECK_EQ(g_core.overruns, 1);
-  g_core.busy = 0;
+  g_core.step_running = 0;
   ticks = run_until_fault(3);
   CHECK_EQ(ticks, 1);
   expect_fault("tick overrun (re-entry)", proto::FaultBit::TICK_OVERRUN, 255);
@@ -330,11 +330,14 @@ void test_encoder_rule() {
   // The old rule (150 ticks of high duty without a count) tripped here after 151 ticks.
   int t = encoder_rule(3000, slow_sp, slow_pos, f);
   CHECK(t == 0, "slow motion against a load tripped (faults 0x%x) after %d ticks", (unsigned)f, t);
-  // Frozen count, moving setpoint: trips when the setpoint has travelled more than 4 counts,
-  // i.e. at tick 10 (travel = 0.5 * 9 = 4.5 > 4 counted from the first tick), within 20 ms.
+  // Frozen count, moving setpoint: trips when the setpoint has travelled kEncoderStallTravel
+  // (T) counts from where the count last changed (the first tick: sp 0), i.e. at tick 2T + 1
+  // (sp T at 0.5 a tick), pushing towards it.
+  // A stall and a blind encoder look alike: FOLLOWING_ERROR (the cause seen) + ENCODER.
   t = encoder_rule(200, fast_sp, frozen, f);
-  CHECK(t == 10, "blind encoder in motion tripped after %d ticks (expected 10)", t);
-  CHECK(f == proto::FaultBit::ENCODER, "blind encoder: faults 0x%x", (unsigned)f);
+  CHECK(t == 2 * kEncoderStallTravel + 1, "blind encoder in motion tripped after %d ticks (expected %d)", t,
+        2 * kEncoderStallTravel + 1);
+  CHECK(f == (proto::FaultBit::FOLLOWING_ERROR | proto::FaultBit::ENCODER), "blind encoder: faults 0x%x", (unsigned)f);
   // Holding with a small error (3 counts <= kEncoderHoldError 8): no fault, however long.
   t = encoder_rule(3000, hold_sp, off3, f);
   CHECK(t == 0, "holding against a load tripped after %d ticks", t);
@@ -343,7 +346,6 @@ void test_encoder_rule() {
   CHECK(t == 151, "stall while holding tripped after %d ticks (expected 151)", t);
   CHECK(f == proto::FaultBit::ENCODER, "stall while holding: faults 0x%x", (unsigned)f);
 }
-
 
 // ---- Supervisor::check on its own: every limit at its edge (no trip) and one past it ----
 // Expected values follow the README's rules: |round(sp) - pos| > ferr_limit, pos outside
@@ -444,25 +446,143 @@ void test_disarmed_filter() {
   CHECK_EQ(b.s.fault_value(), 4375);  // 5000 + floor(-5000 / 8)
 }
 
-// The ENCODER stall rule's edges: |duty| 400 never counts, 401 does; the setpoint may travel
-// 4 counts (not 5) without a count change.
+// The stall rule's edges (T = kEncoderStallTravel counts): |duty| 400 never counts, 401
+// does; the setpoint may travel just under T counts (Q8: T - 1/256) from the last count
+// change, not T; only in the direction the PID pushes and with the rounded error T counts
+// or more on that side; a count change restarts the travel.
 void test_stall_edges() {
   const int16_t quiet[2] = {400, -400}, loud[2] = {401, -401};
   for (int16_t duty : quiet) {
     Bench b;
     b.in.duty[0] = duty;
-    for (int k = 0; k < 20; ++k) b.tick(0, 0, k);
+    const int sign = duty > 0 ? 1 : -1;
+    for (int k = 0; k < 20; ++k) b.tick(0, 0, sign * k);
     CHECK(b.s.faults() == 0u, "duty %d with a frozen count tripped: 0x%x", duty, (unsigned)b.s.faults());
   }
   for (int16_t duty : loud) {
     Bench b;
     b.in.duty[0] = duty;
+    const int sign = duty > 0 ? 1 : -1;
     int k = 0;
-    for (; k < 20 && b.s.faults() == 0u; ++k) b.tick(0, 0, k);
-    CHECK_EQ(b.s.faults(), (uint32_t)F_ENCODER);
-    CHECK_EQ(k, 6);  // travel counted from the first tick (sp 0): 5 counts at the 6th tick
-    CHECK_EQ(b.s.fault_value(), duty);
+    for (; k < 20 && b.s.faults() == 0u; ++k) b.tick(0, 0, sign * k);
+    CHECK_EQ(b.s.faults(), (uint32_t)(F_FOLLOWING_ERROR | F_ENCODER));
+    CHECK_EQ(k, kEncoderStallTravel + 1);  // the reference is the first tick (sp 0): T counts T ticks later
+    CHECK_EQ(b.s.fault_joint(), 0);
+    CHECK_EQ(b.s.fault_value(), sign * kEncoderStallTravel);  // the following error (the first fault) in counts
   }
+  // Q8 resolution: T - 1/256 counts of travel pass, T trip (joint 1, negative).
+  { Bench b; b.in.duty[1] = -900;
+    b.tick(1, 10, 10.0);
+    CHECK_EQ(b.tick(1, 10, 10.0 - (256.0 * kEncoderStallTravel - 1) / 256.0), 0u);
+    CHECK_EQ(b.tick(1, 10, 10.0 - kEncoderStallTravel), (uint32_t)(F_FOLLOWING_ERROR | F_ENCODER));
+    CHECK_EQ(b.s.fault_joint(), 1); CHECK_EQ(b.s.fault_value(), -kEncoderStallTravel); }
+  // The setpoint runs away against the push (duty > 0, travel < 0): not a stall.
+  { Bench b; b.in.duty[0] = 900;
+    for (int k = 0; k < 50; ++k) b.tick(0, 0, -0.5 * k);
+    CHECK_EQ(b.s.faults(), 0u); }
+  // Pushing towards the setpoint's travel, but the error is on the other side (the joint is
+  // ahead by more than the travel, waiting): not a stall.
+  { Bench b; b.in.duty[0] = 900;
+    for (int k = 0; k < 8; ++k) b.tick(0, 10, 0.5 * k);
+    CHECK_EQ(b.s.faults(), 0u); }
+  // T counts of travel but a rounded error of T - 1 (the joint was 1 count ahead when its
+  // count last changed: the start of a motion from rest): not yet; at an error of T it trips.
+  { Bench b; b.in.duty[0] = 900;
+    b.tick(0, 1, 0.0); b.tick(0, 1, 1.0);
+    CHECK_EQ(b.tick(0, 1, kEncoderStallTravel + 0.49), 0u);
+    CHECK_EQ(b.tick(0, 1, kEncoderStallTravel + 0.5), (uint32_t)(F_FOLLOWING_ERROR | F_ENCODER));
+    CHECK_EQ(b.s.fault_value(), kEncoderStallTravel); }
+  // A count change restarts the travel: 1.5 counts, a count, 1.5 counts: no trip (3 in all
+  // since the first tick, but split by the count); then T after the count.
+  { Bench b; b.in.duty[0] = 900;
+    b.tick(0, 0, 0.0); b.tick(0, 0, 1.5);
+    b.tick(0, 1, 2.0, 1); b.tick(0, 1, 3.5);
+    CHECK_EQ(b.s.faults(), 0u);
+    CHECK_EQ(b.tick(0, 1, 2.0 + kEncoderStallTravel), (uint32_t)(F_FOLLOWING_ERROR | F_ENCODER)); }
+  // The hold rule: 150 ticks since the last count pass, the 151st trips (|error| 9 > 8), and
+  // only while the PID pushes above the duty threshold.
+  { Bench b; b.in.duty[0] = 401;
+    for (int k = 0; k < 150; ++k) CHECK_EQ(b.tick(0, 0, 9.0), 0u);
+    CHECK_EQ(b.tick(0, 0, 9.0), (uint32_t)F_ENCODER); CHECK_EQ(b.s.fault_value(), 401); }
+  { Bench b; b.in.duty[0] = 400;
+    for (int k = 0; k < 400; ++k) b.tick(0, 0, 9.0);
+    CHECK_EQ(b.s.faults(), 0u); }
+}
+
+// The first tick with the motors on checks the soft limits even if the count did not change
+// (a tick without a count change skips them: an unchanged count passed them last tick).
+void test_first_active_tick_checks_everything() {
+  Bench b;
+  b.s.set_state(ST_DISARMED);
+  b.tick(0, 5000, 5000, 0);
+  b.s.set_state(ST_ARMED);
+  b.s.kick_heartbeat(1000);
+  CHECK_EQ(b.tick(0, 5000, 5000, 0), (uint32_t)F_SOFT_LIMIT);
+  CHECK_EQ(b.s.fault_value(), 5000);
+  // and a count change does too: pos 1000 (at the limit), then 1001 with delta 1
+  Bench b2;
+  CHECK_EQ(b2.tick(1, 1000, 1000, 0), 0u);
+  CHECK_EQ(b2.tick(1, 1000, 1000, 0), 0u);
+  CHECK_EQ(b2.tick(1, 1001, 1001, 1), (uint32_t)F_SOFT_LIMIT);
+  CHECK_EQ(b2.s.fault_joint(), 1);
+}
+
+// ---- encoder noise: hal::encoder_errors (impossible transitions, mod 256) ----
+// Runs the Supervisor alone for n ticks in state st; errs(k) = the HAL's count of joint j at
+// tick k (the other joint stays clean).  Returns the 1-based tripping tick or 0.
+int noise_run(int n, uint8_t st, uint8_t j, int (*errs)(int), uint8_t start = 0) {
+  fake::reset();
+  hw.enc_errors[0] = hw.enc_errors[1] = start;
+  Bench b;
+  if (st != ST_ARMED) b.s.set_state(st);
+  for (int k = 0; k < n; ++k) {
+    hw.enc_errors[j] = static_cast<uint8_t>(start + errs(k));
+    b.s.kick_heartbeat(1000);
+    b.s.check(b.c, b.in);
+    if (b.s.faults()) {
+      CHECK_EQ(b.s.faults(), (uint32_t)F_ENCODER);
+      CHECK_EQ(b.s.fault_joint(), j);
+      CHECK_EQ(b.s.state(), ST_FAULT);
+      return k + 1;
+    }
+  }
+  return 0;
+}
+int g_phase = 0;
+int burst3(int k) { return k >= 10 ? 3 : 0; }                           // 3 at once: below the 4
+int every10(int k) { return k >= g_phase ? (k - g_phase) / 10 + 1 : 0; }  // 100/s from tick g_phase
+int every40(int k) { return k / 40; }                                    // 25/s: 4 never within 100 ms
+int burst4(int k) { return k >= 7 ? 4 : 0; }
+
+void test_encoder_noise() {
+  CHECK_EQ(noise_run(500, ST_ARMED, 0, burst3), 0);
+  CHECK_EQ(noise_run(1000, ST_ARMED, 1, every40), 0);
+  CHECK_EQ(noise_run(50, ST_ARMED, 1, burst4), 8);         // in the tick the 4th is seen
+  CHECK_EQ(noise_run(50, ST_DISARMED, 0, burst4), 8);      // in any state (the zero is lost)
+  CHECK_EQ(noise_run(50, ST_HOLD, 1, burst4), 8);
+  CHECK_EQ(noise_run(50, ST_ARMED, 0, burst4, 254), 8);    // the count wraps modulo 256
+  // The contract: >= 100 impossible transitions/s trip within 50 ms of the first, whatever
+  // the phase of the window (the 4th arrives 30 ticks after the first).
+  for (g_phase = 0; g_phase < 120; ++g_phase) {
+    const int t = noise_run(400, ST_RUNNING, g_phase & 1, every10);
+    CHECK(t > g_phase && t - 1 - g_phase <= 50, "100/s noise from tick %d tripped at %d", g_phase, t);
+    CHECK_EQ(t - 1 - g_phase, 30);
+  }
+}
+
+// End to end through fw_tick with the fake HAL: noise on joint 1 while ARMED latches ENCODER,
+// PWM 0 in the tripping tick, the event value the errors seen; ClearFault then needs a new
+// Zero, and a clear encoder afterwards does not trip again.
+void test_encoder_noise_e2e() {
+  fake::bring_up(base());
+  const int ticks = run_until_fault(200, [](int k) { if (k % 5 == 0) ++hw.enc_errors[1]; });
+  CHECK(ticks >= 16 && ticks <= 17, "noise at 200/s tripped after %d ticks", ticks);
+  expect_fault("encoder noise", proto::FaultBit::ENCODER, 1);
+  CHECK_EQ(g_core.sup.fault_value(), 4);
+  CHECK_EQ(cmd0(CLEAR), 0);
+  fake::run(300);
+  CHECK_EQ(fake::state(), DISARMED);
+  CHECK_EQ(cmd0(ARM), 2);  // NOT_ZEROED
 }
 
 }  // namespace
@@ -478,6 +598,9 @@ int main() {
   test_first_fault_wins();
   test_disarmed_filter();
   test_stall_edges();
+  test_first_active_tick_checks_everything();
+  test_encoder_noise();
+  test_encoder_noise_e2e();
   printf("%d checks, %d failures\n", g_checks, g_fail);
   return g_fail;
 }

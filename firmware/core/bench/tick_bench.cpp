@@ -7,6 +7,7 @@
 #include <avr/sleep.h>
 #include <stdio.h>
 #include <string.h>
+#include "avr_bare_console.h"
 #include "fivebar/core.h"
 #include "fivebar/firmware.h"
 #include "fivebar/hal.h"
@@ -31,6 +32,8 @@ void i2c_recover() {}
 int16_t serial_read() { return -1; }
 uint16_t serial_write(const uint8_t*, uint16_t n) { return n; }
 uint16_t serial_tx_free() { return 200; }
+uint8_t* serial_reserve(uint16_t) { return nullptr; }
+void serial_commit(uint16_t) {}
 uint16_t nv_size() { return sizeof(nv); }
 void nv_read(uint16_t a, uint8_t* p, uint16_t n) { memcpy(p, nv + a, n); }
 bool nv_write_byte(uint16_t a, uint8_t v) { nv[a] = v; return true; }
@@ -38,11 +41,8 @@ void watchdog_kick() {}
 uint8_t board_id() { return 1; }
 uint8_t reset_cause() { return 1; }
 }}
-static int uart_putc(char c, FILE*) { while (!(UCSR0A & (1 << UDRE0))) {} UDR0 = c; return 0; }
-static FILE out;
 int main() {
-  UBRR0 = 0; UCSR0B = 1 << TXEN0; fdev_setup_stream(&out, uart_putc, 0, _FDEV_SETUP_WRITE); stdout = &out;
-  TCCR1A = 0; TCCR1B = 1;  // clk/1
+  bare_console_init();
   memset(nv, 0xFF, sizeof(nv));
   fw_init();
   Core& c = g_core;
@@ -77,7 +77,7 @@ int main() {
     SupervisorInput si; memset(&si, 0, sizeof(si)); c.sup.set_state(ST_ARMED); c.sup.kick_heartbeat(1000);
     t0 = TCNT1; c.sup.check(c.cfg, si); t1 = TCNT1;
     printf("supervisor check %u state %u\n", (uint16_t)(t1 - t0), c.sup.state());
-    Setpoint sp; c.player.start(c.traj, 2); c.player.step(c.traj, sp);
+    PidInput sp[2]; c.player.start(c.traj, 2); c.player.step(c.traj, sp);
     t0 = TCNT1; c.player.step(c.traj, sp); t1 = TCNT1;
     printf("player step %u\n", (uint16_t)(t1 - t0));
     t0 = TCNT1; c.imu.tick(5); t1 = TCNT1;
@@ -85,9 +85,5 @@ int main() {
     t0 = TCNT1; volatile uint16_t f = current_flags(); t1 = TCNT1; (void)f;
     printf("flags %u\n", (uint16_t)(t1 - t0));
   }
-  // Sleeping with interrupts off ends the simavr run.
-  sleep_enable();
-  cli();
-  sleep_cpu();
-  for (;;) {}
+  bare_exit();
 }

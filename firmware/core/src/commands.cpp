@@ -36,7 +36,17 @@ constexpr uint16_t wire_len(uint16_t payload) { return static_cast<uint16_t>(pay
 
 // Frames one payload and queues it whole, or not at all.  One copy of the code for
 // every message type (flash is tight on the Uno).
+// Straight into the TX buffer when the HAL has a contiguous stretch for it (no copy).
 FIVEBAR_NOINLINE bool send_payload(uint8_t id, uint8_t seq, const uint8_t* payload, uint8_t len) {
+  const uint16_t most = wire_len(len);
+  uint8_t* const direct = hal::serial_reserve(most);
+  if (direct) {
+    const uint16_t n = frame_encode(id, seq, payload, len, direct, most);
+    if (n != 0) {
+      hal::serial_commit(n);
+      return true;
+    }
+  }
   uint8_t buf[proto::MAX_WIRE];
   const uint16_t n = frame_encode(id, seq, payload, len, buf, sizeof(buf));
   if (n == 0 || hal::serial_tx_free() < n) return false;
@@ -314,16 +324,16 @@ void poll_link() {
     ++c.dev_seq;
     if (!c.tick_events.empty()) r->pop(); else c.main_events.pop();
   }
-  // 4. Telemetry: one frame per tick, dropped (and counted) when the link is full.
-  // Bounded: at most the snapshots present on entry (the tick keeps refilling the ring,
-  // and an unbounded loop here starved the watchdog).  Room is checked before framing,
-  // so a dropped snapshot costs nothing.
+  // 4. Telemetry: one frame per tick.  A snapshot that finds the link full (a reply took
+  // the room) waits in the ring for the next call; only a full ring drops one, and the tick
+  // counts that (tele_overflow).  Bounded: at most the snapshots present on entry (the tick
+  // keeps refilling the ring, and an unbounded loop here starved the watchdog).
   for (uint8_t k = c.tele.count(); k != 0; --k) {
-    if (!c.reply_waiting && hal::serial_tx_free() >= wire_len(proto::Telemetry::SIZE) &&
-        send(c.tele.front(), c.dev_seq)) {
-      ++c.dev_seq;
+    if (c.reply_waiting || hal::serial_tx_free() < wire_len(proto::Telemetry::SIZE)) break;
+    if (!send(c.tele.front(), c.dev_seq)) {
+      ++c.tx_dropped;  // (cannot happen after the room check: counted, never silent)
     } else {
-      ++c.tx_dropped;
+      ++c.dev_seq;
     }
     c.tele.pop();
   }

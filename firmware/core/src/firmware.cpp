@@ -1,6 +1,6 @@
-// fw_init / fw_tick / fw_poll.  The tick is short and dumb (grbl style): latch
-// encoders, latch/start the IMU, advance the setpoint, PID, supervisor, PWM,
-// telemetry snapshot.  Each stage is timed with hal::cycles().
+// fw_init / fw_tick / fw_poll.  The tick (grbl style) writes the outputs it computed
+// last time first, latches the encoders, then computes: IMU, setpoint, PID, supervisor,
+// the next outputs, telemetry snapshot.  Each stage is timed with hal::cycles().
 #include "fivebar/firmware.h"
 
 #include <stddef.h>
@@ -110,6 +110,7 @@ void process_request(Core& c) {
 }  // namespace
 
 void motors_off() {
+  g_core.drive = 0;  // first: the tick must not write a duty again
   for (uint8_t j = 0; j < kJoints; ++j) hal::motor_pwm(j, 0);
   hal::motors_enable(false);
 }
@@ -222,22 +223,35 @@ void fw_init() {
   if (cause == RC_WATCHDOG || cause == RC_BROWN_OUT) c.sup.trip(F_POWER_ON, kNoJoint, cause);
 }
 
-void fw_tick() {
+namespace {
+
+// Stage 1 for joint J: pos = enc_sign * raw + offset, delta = pos - previous pos (all mod
+// 2^32), into Core, the supervisor's and the PID's inputs.  A template on the joint: every
+// address is a constant (the indexed loop took twice the cycles).
+template <uint8_t J>
+__attribute__((always_inline)) inline void count_joint(Core& c, bool gravity) {
+  const int32_t raw = c.raw[J];
+  const int32_t p = wrap_add32(c.cfg.enc_sign[J] < 0 ? wrap_neg32(raw) : raw, c.offset[J]);
+  const int32_t d = wrap_add32(p, wrap_neg32(c.pos[J]));
+  c.sin.delta[J] = d;
+  c.pos[J] = p;
+  c.sin.pos[J] = p;
+  c.pin[J].pos = p;
+  c.pin[J].vel = d;
+  c.pin[J].gravity = gravity;
+}
+
+// The tick's computation, after its outputs and inputs: requests, encoders, IMU, setpoint,
+// PID, supervisor, the outputs for the next tick, telemetry.  Each stage is timed with
+// hal::cycles() (the interrupts that preempt it included).
+inline void control_step(uint16_t t_start) {
   Core& c = g_core;
-  if (c.busy) {  // the previous tick is still running (re-entered from a nested ISR)
-    ++c.overruns;
-    c.overrun_pending = 1;
-    c.overrun_cycles = 0;
-    return;
-  }
-  c.busy = 1;
-  const uint16_t t_start = hal::cycles();
   uint16_t t_prev = t_start;
   uint16_t* const stage_end = c.stage_end;
   const uint32_t now = c.tick + 1;
   c.tick = now;
 
-  // (0) mailbox from fw_poll(): state transitions, heartbeat
+  // (0) requests from poll_link(): state transitions, heartbeat
   if (c.hb_kick) {
     c.sup.kick_heartbeat(c.cfg.heartbeat_timeout_ms);
     c.hb_kick = 0;
@@ -245,65 +259,51 @@ void fw_tick() {
   process_request(c);
   stage_end[STG_REQUEST] = hal::cycles();
 
-  // (1) latch encoders, straight into the supervisor's input (no second copy)
+  // (1) encoders as latched at the tick's start, straight into the supervisor's and the
+  // PID's inputs (no second copy)
   SupervisorInput& in = c.sin;
-  int32_t* const delta = in.delta;
-  for (uint8_t j = 0; j < kJoints; ++j) {
-    const int32_t raw = hal::encoder_count(j);  // (inline here: the hot path)
-    const int32_t p = wrap_add32(c.cfg.enc_sign[j] < 0 ? wrap_neg32(raw) : raw, c.offset[j]);
-    delta[j] = wrap_add32(p, wrap_neg32(c.pos[j]));
-    c.pos[j] = p;
-    in.pos[j] = p;
-  }
+  const bool gravity = c.cfg.gravity_ff != 0;
+  count_joint<0>(c, gravity);
+  count_joint<1>(c, gravity);
   stage_end[STG_ENCODER] = hal::cycles();
 
-  // (2) IMU: latch the burst started last tick, start the next (never waits)
+  // (2) IMU: latch the burst started last tick (the next one starts last, below)
   const int8_t imu_change = c.imu.tick(now);
   if (imu_change < 0) post_event(EV_IMU_LOST, kNoJoint, c.imu.last_error);
   if (imu_change > 0) post_event(EV_IMU_OK, kNoJoint, 0);
   stage_end[STG_IMU] = hal::cycles();
 
-  // (3) setpoint
-  Setpoint& sp = c.sp;
+  // (3) setpoint, into the PID's inputs
   const bool active = c.sup.motors_active();
   if (active) {
-    const uint8_t ev = c.player.step(c.traj, sp);
+    const uint8_t ev = c.player.step(c.traj, c.pin);
     if (ev) {
       post_event(ev == 1 ? EV_CYCLE_DONE : EV_RUN_DONE, kNoJoint, c.player.cycle());
       if (ev == 2) c.sup.set_state(ST_HOLD);
     }
   } else {
     for (uint8_t j = 0; j < kJoints; ++j) {
-      sp.sp_q16[j] = shl16(static_cast<int16_t>(c.pos[j]));  // pos << 16 (mod 2^32)
-      sp.vel_q48[j] = 0;
-      sp.g_q20[j] = 0;
+      PidInput& pi = c.pin[j];
+      pi.sp_q16 = shl16(static_cast<int16_t>(c.pos[j]));  // pos << 16 (mod 2^32)
+      pi.vel_q48 = 0;
+      pi.g_q20 = 0;
     }
   }
   stage_end[STG_SETPOINT] = hal::cycles();
 
   // (4) PID -> duty
   for (uint8_t j = 0; j < kJoints; ++j) {
-    const int32_t spj = sp.sp_q16[j];
+    const int32_t spj = c.pin[j].sp_q16;
     c.sp_q16[j] = spj;
     in.sp_q16[j] = spj;
     in.saturated[j] = false;
     in.duty[j] = 0;
-    if (active) {
-      PidInput& pi = c.pin;
-      pi.sp_q16 = spj;
-      pi.vel_q48 = sp.vel_q48[j];
-      pi.g_q20 = sp.g_q20[j];
-      pi.pos = in.pos[j];
-      pi.vel = delta[j];
-      pi.gravity = c.cfg.gravity_ff != 0;
-      in.duty[j] = c.pid[j].update(c.cfg, j, pi, in.saturated[j]);
-    } else {
-      c.pid[j].reset();
-    }
+    if (active) in.duty[j] = c.pid[j].update(c.cfg, j, c.pin[j], in.saturated[j]);
+    else c.pid[j].reset();
   }
   stage_end[STG_PID] = hal::cycles();
 
-  // (5) supervisor: a fault sets the PWM to zero in this very tick
+  // (5) supervisor: a fault cuts the motors in this very step
   in.estop = hal::estop_active();
   in.overrun = c.overrun_pending != 0;
   in.overrun_cycles = c.overrun_cycles;
@@ -312,7 +312,7 @@ void fw_tick() {
   const bool drive = c.sup.motors_active();
   stage_end[STG_SUPERVISOR] = hal::cycles();
 
-  // (6) PWM
+  // (6) outputs for the next tick (written first thing then); a stop takes effect now.
   uint8_t flags_sat = 0;
   for (uint8_t j = 0; j < kJoints; ++j) {
     int16_t d = 0;
@@ -321,13 +321,14 @@ void fw_tick() {
       if (in.saturated[j]) flags_sat = static_cast<uint8_t>(flags_sat | (j == 0 ? FL_PWM_SAT0 : FL_PWM_SAT1));
     }
     c.duty[j] = d;
-    hal::motor_pwm(j, d);
   }
-  hal::motors_enable(drive);
+  c.drive = drive;
+  if (drive) hal::motors_enable(true);
+  else motors_off();
   c.last_flags = flags_sat;
   stage_end[STG_PWM] = hal::cycles();
 
-  // (7) telemetry snapshot (fw_poll frames it); a full ring drops it (counted)
+  // (7) telemetry snapshot (poll_link frames it); a full ring drops it (counted)
   proto::Telemetry* t = c.tele.slot();
   if (t) {
     t->tick = now;
@@ -347,7 +348,7 @@ void fw_tick() {
   if (c.imu.start() < 0) post_event(EV_IMU_LOST, kNoJoint, c.imu.last_error);
   stage_end[STG_TELEMETRY] = hal::cycles();
 
-  // Timing: per stage max, whole tick max and mean (over windows of 256 ticks).
+  // Timing: per stage max, whole step max and mean (over windows of 256 steps).
   for (uint8_t s = 0; s < STG_COUNT; ++s) {
     const uint16_t dt = static_cast<uint16_t>(stage_end[s] - t_prev);
     if (dt > c.stage_max[s]) c.stage_max[s] = dt;
@@ -371,7 +372,36 @@ void fw_tick() {
       for (uint8_t j = 0; j < kJoints; ++j) c.duty[j] = 0;
     }
   }
-  c.busy = 0;
+  c.step_running = 0;
+}
+
+}  // namespace
+
+// The tick (timer ISR, grbl style).  It first writes the outputs the previous tick
+// computed, so the motors see a new duty at the same instant of every tick whatever the
+// computation costs (a fixed one-tick delay instead of a jittering one), then latches the
+// inputs and computes the next outputs (control_step).  The link, the framing and the
+// EEPROM are the main loop's (fw_poll).
+void fw_tick() {
+  Core& c = g_core;
+  if (c.step_running) {  // re-entered from a nested ISR while the last step still runs
+    ++c.overruns;
+    c.overrun_pending = 1;
+    c.overrun_cycles = 0;
+    if (c.drive) motors_off();  // its outputs are stale
+    return;
+  }
+  c.step_running = 1;
+  const uint16_t t_start = hal::cycles();  // the outputs' and inputs' cost counts in stage 0
+  // (1) precomputed outputs first
+  if (c.drive) {
+    hal::motor_pwm(0, c.duty[0]);
+    hal::motor_pwm(1, c.duty[1]);
+  }
+  // (2) inputs, latched at the same instant of every tick
+  c.raw[0] = hal::encoder_count(0);
+  c.raw[1] = hal::encoder_count(1);
+  control_step(t_start);
 }
 
 void fw_poll() {

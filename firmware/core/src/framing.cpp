@@ -1,60 +1,44 @@
 // Frame layer: CRC-16/CCITT-FALSE, COBS and the stream decoder (see framing.h).
 #include "fivebar/framing.h"
 
-#ifdef __AVR__
-#include <avr/pgmspace.h>
-#define FIVEBAR_PROGMEM PROGMEM
-#define FIVEBAR_READ_U16(p) pgm_read_word(p)
-#else
-#define FIVEBAR_PROGMEM
-#define FIVEBAR_READ_U16(p) (*(p))
-#endif
-
 namespace fivebar {
 
 namespace {
-// MSB-first table of poly 0x1021: entry i is the CRC register after shifting i<<8 by 8 bits.
-// 512 B of flash, in PROGMEM on AVR so it costs no RAM.
-const uint16_t kCrcTable[256] FIVEBAR_PROGMEM = {
-    0x0000, 0x1021, 0x2042, 0x3063, 0x4084, 0x50A5, 0x60C6, 0x70E7,
-    0x8108, 0x9129, 0xA14A, 0xB16B, 0xC18C, 0xD1AD, 0xE1CE, 0xF1EF,
-    0x1231, 0x0210, 0x3273, 0x2252, 0x52B5, 0x4294, 0x72F7, 0x62D6,
-    0x9339, 0x8318, 0xB37B, 0xA35A, 0xD3BD, 0xC39C, 0xF3FF, 0xE3DE,
-    0x2462, 0x3443, 0x0420, 0x1401, 0x64E6, 0x74C7, 0x44A4, 0x5485,
-    0xA56A, 0xB54B, 0x8528, 0x9509, 0xE5EE, 0xF5CF, 0xC5AC, 0xD58D,
-    0x3653, 0x2672, 0x1611, 0x0630, 0x76D7, 0x66F6, 0x5695, 0x46B4,
-    0xB75B, 0xA77A, 0x9719, 0x8738, 0xF7DF, 0xE7FE, 0xD79D, 0xC7BC,
-    0x48C4, 0x58E5, 0x6886, 0x78A7, 0x0840, 0x1861, 0x2802, 0x3823,
-    0xC9CC, 0xD9ED, 0xE98E, 0xF9AF, 0x8948, 0x9969, 0xA90A, 0xB92B,
-    0x5AF5, 0x4AD4, 0x7AB7, 0x6A96, 0x1A71, 0x0A50, 0x3A33, 0x2A12,
-    0xDBFD, 0xCBDC, 0xFBBF, 0xEB9E, 0x9B79, 0x8B58, 0xBB3B, 0xAB1A,
-    0x6CA6, 0x7C87, 0x4CE4, 0x5CC5, 0x2C22, 0x3C03, 0x0C60, 0x1C41,
-    0xEDAE, 0xFD8F, 0xCDEC, 0xDDCD, 0xAD2A, 0xBD0B, 0x8D68, 0x9D49,
-    0x7E97, 0x6EB6, 0x5ED5, 0x4EF4, 0x3E13, 0x2E32, 0x1E51, 0x0E70,
-    0xFF9F, 0xEFBE, 0xDFDD, 0xCFFC, 0xBF1B, 0xAF3A, 0x9F59, 0x8F78,
-    0x9188, 0x81A9, 0xB1CA, 0xA1EB, 0xD10C, 0xC12D, 0xF14E, 0xE16F,
-    0x1080, 0x00A1, 0x30C2, 0x20E3, 0x5004, 0x4025, 0x7046, 0x6067,
-    0x83B9, 0x9398, 0xA3FB, 0xB3DA, 0xC33D, 0xD31C, 0xE37F, 0xF35E,
-    0x02B1, 0x1290, 0x22F3, 0x32D2, 0x4235, 0x5214, 0x6277, 0x7256,
-    0xB5EA, 0xA5CB, 0x95A8, 0x8589, 0xF56E, 0xE54F, 0xD52C, 0xC50D,
-    0x34E2, 0x24C3, 0x14A0, 0x0481, 0x7466, 0x6447, 0x5424, 0x4405,
-    0xA7DB, 0xB7FA, 0x8799, 0x97B8, 0xE75F, 0xF77E, 0xC71D, 0xD73C,
-    0x26D3, 0x36F2, 0x0691, 0x16B0, 0x6657, 0x7676, 0x4615, 0x5634,
-    0xD94C, 0xC96D, 0xF90E, 0xE92F, 0x99C8, 0x89E9, 0xB98A, 0xA9AB,
-    0x5844, 0x4865, 0x7806, 0x6827, 0x18C0, 0x08E1, 0x3882, 0x28A3,
-    0xCB7D, 0xDB5C, 0xEB3F, 0xFB1E, 0x8BF9, 0x9BD8, 0xABBB, 0xBB9A,
-    0x4A75, 0x5A54, 0x6A37, 0x7A16, 0x0AF1, 0x1AD0, 0x2AB3, 0x3A92,
-    0xFD2E, 0xED0F, 0xDD6C, 0xCD4D, 0xBDAA, 0xAD8B, 0x9DE8, 0x8DC9,
-    0x7C26, 0x6C07, 0x5C64, 0x4C45, 0x3CA2, 0x2C83, 0x1CE0, 0x0CC1,
-    0xEF1F, 0xFF3E, 0xCF5D, 0xDF7C, 0xAF9B, 0xBFBA, 0x8FD9, 0x9FF8,
-    0x6E17, 0x7E36, 0x4E55, 0x5E74, 0x2E93, 0x3EB2, 0x0ED1, 0x1EF0,
-};
-}  // namespace
+// CRC-16/CCITT-FALSE, one byte, without a table (poly 0x1021, MSB first):
+//   x = (crc >> 8) ^ b;  x ^= x >> 4;  crc = (crc << 8) ^ (x << 12) ^ (x << 5) ^ x
+// (the byte-wise identity of this polynomial).  No 512-byte table in flash, and on the AVR
+// faster than the table was (12 cycles against ~15 for the 16-bit index and two lpm).
+#if defined(__AVR__)
+// The step as AVR code (12 cycles), shared by crc16_ccitt and frame_encode's loop.  With
+// y = x ^ x >> 4, y * 32 gives y << 5 (low byte) and y >> 3 (high byte) at once:
+//   new lo = (y << 5) ^ y,  new hi = lo ^ (y << 4) ^ (y >> 3).
+// K16 and K32 hold 16 and 32; mul leaves r1 (__zero_reg__) non-zero: clear it afterwards.
+#define FIVEBAR_CRC_STEP(H, L, B, K16, K32)                              \
+  "eor " H ", " B "\n\t"    /* x = (crc >> 8) ^ b                 */    \
+  "mul " H ", " K16 "\n\t"  /* r1 = x >> 4                        */    \
+  "eor " H ", r1\n\t"       /* y = x ^ x >> 4                     */    \
+  "mul " H ", " K32 "\n\t"  /* r1:r0 = y << 5                     */    \
+  "eor r0, " H "\n\t"       /* r0 = new lo                         */    \
+  "eor r1, " L "\n\t"       /* r1 = crc lo ^ y >> 3               */    \
+  "swap " H "\n\t"                                                        \
+  "andi " H ", 0xF0\n\t"    /* (y << 4) & 0xFF                     */    \
+  "eor " H ", r1\n\t"       /* new hi                              */    \
+  "mov " L ", r0\n\t"
 
-namespace {
 __attribute__((always_inline)) inline uint16_t crc_step(uint16_t crc, uint8_t b) {
-  return static_cast<uint16_t>((crc << 8) ^ FIVEBAR_READ_U16(&kCrcTable[static_cast<uint8_t>((crc >> 8) ^ b)]));
+  asm(FIVEBAR_CRC_STEP("%B0", "%A0", "%1", "%2", "%3") "clr __zero_reg__\n\t"
+      : "+d"(crc)
+      : "r"(b), "r"(static_cast<uint8_t>(16)), "r"(static_cast<uint8_t>(32)));
+  return crc;
 }
+#else
+inline uint16_t crc_step(uint16_t crc, uint8_t b) {
+  uint8_t x = static_cast<uint8_t>((crc >> 8) ^ b);
+  x = static_cast<uint8_t>(x ^ (x >> 4));
+  return static_cast<uint16_t>((crc << 8) ^ (static_cast<uint16_t>(x) << 12) ^
+                               (static_cast<uint16_t>(x) << 5) ^ x);
+}
+#endif
 }  // namespace
 
 uint16_t crc16_ccitt(const uint8_t* p, uint16_t n, uint16_t crc) {
@@ -131,8 +115,8 @@ bool cobs_decode(const uint8_t* in, uint16_t n, uint8_t* out, uint16_t cap, uint
 // One pass over id, seq, payload: CRC and COBS together, no per-byte calls and no
 // bounds checks inside the loop.  A frame is at most MAX_FRAME (< 254) bytes, so COBS
 // never needs a 0xFF block and the encoded length is always n + 1: the room is
-// checked once, up front.  (This is ~40 % of the Uno's CPU at 1 kHz telemetry when
-// done byte by byte through CobsWriter.)
+// checked once, up front.  The AVR build runs a hand-written version of the same loop
+// (below); the C++ one is the native build's and the reference for it.
 static_assert(proto::MAX_FRAME < 254, "frame_encode assumes no 0xFF COBS block");
 namespace {
 struct FastCobs {
@@ -149,11 +133,102 @@ struct FastCobs {
 };
 }  // namespace
 
+#if defined(__AVR__)
+__attribute__((noinline))  // keeps Y free for the loop below (a caller's frame pointer otherwise)
+#endif
 uint16_t frame_encode(uint8_t id, uint8_t seq, const uint8_t* payload, uint16_t len,
                       uint8_t* out, uint16_t cap) {
   if (len > proto::MAX_PAYLOAD) return 0;
   const uint16_t wire = static_cast<uint16_t>(len + 6);  // code byte, id, seq, payload, crc, 0x00
   if (cap < wire) return 0;
+#if defined(__AVR__)
+  // The hottest code of the Uno at full-rate telemetry (~48 bytes per tick), so by hand.
+  // Per byte: ld, the CRC step, st, and for a zero the COBS block closed in 5 cycles; two
+  // bytes per loop.  Two runs: the header (id, seq pushed on the stack), then the payload
+  // (an odd count enters the loop at its second half; T marks the payload run).
+  // Every byte is stored; a zero then turns out to be the next block's code slot.  Y runs
+  // one past the current block's code slot, so its code is X - Y and st -Y writes it.
+  // (Y: this function is never inlined, so no frame pointer holds it.)
+  uint8_t* o = out + 1;
+  uint8_t* cp1 = out + 1;  // the code slot + 1
+  uint16_t crc = 0xFFFFu;
+  uint8_t n = 1;           // byte pairs in the run
+  uint8_t rest = static_cast<uint8_t>(len);
+  const uint8_t* src;
+  asm volatile(
+      "push %[b]\n\t"           // b holds seq until here
+      "push %[id]\n\t"
+      "in r30, __SP_L__\n\t"     // Z = SP + 1 = &id (the stack grows down)
+      "in r31, __SP_H__\n\t"
+      "adiw r30, 1\n\t"
+      "clt\n"
+      "1:\n\t"
+      "ld %[b], Z+\n\t"
+      FIVEBAR_CRC_STEP("%B[crc]", "%A[crc]", "%[b]", "%[k16]", "%[k32]")
+      "st X+, %[b]\n\t"
+      "tst %[b]\n\t"
+      "brne 2f\n\t"
+      "mov %[b], r26\n\t"        // a zero: close the block, its code slot is here
+      "sub %[b], r28\n\t"
+      "st -Y, %[b]\n\t"
+      "movw r28, r26\n"
+      "2:\n\t"
+      "5:\n\t"
+      "ld %[b], Z+\n\t"
+      FIVEBAR_CRC_STEP("%B[crc]", "%A[crc]", "%[b]", "%[k16]", "%[k32]")
+      "st X+, %[b]\n\t"
+      "tst %[b]\n\t"
+      "brne 6f\n\t"
+      "mov %[b], r26\n\t"        // a zero: close the block, its code slot is here
+      "sub %[b], r28\n\t"
+      "st -Y, %[b]\n\t"
+      "movw r28, r26\n"
+      "6:\n\t"
+      "dec %[n]\n\t"
+      "brne 1b\n\t"
+      "brts 8f\n\t"              // the payload run is done
+      "set\n\t"                  // the header is done: now the payload, if any
+      "movw r30, %[pl]\n\t"
+      "mov %[n], %[rest]\n\t"
+      "lsr %[n]\n\t"
+      "brcs 7f\n\t"
+      "brne 1b\n\t"
+      "rjmp 8f\n"
+      "7:\n\t"
+      "inc %[n]\n\t"
+      "rjmp 5b\n"
+      "8:\n\t"
+      "clr __zero_reg__\n\t"
+      // the CRC, low byte first, through COBS only
+      "st X+, %A[crc]\n\t"
+      "tst %A[crc]\n\t"
+      "brne 3f\n\t"
+      "mov %[b], r26\n\t"
+      "sub %[b], r28\n\t"
+      "st -Y, %[b]\n\t"
+      "movw r28, r26\n"
+      "3:\n\t"
+      "st X+, %B[crc]\n\t"
+      "tst %B[crc]\n\t"
+      "brne 4f\n\t"
+      "mov %[b], r26\n\t"
+      "sub %[b], r28\n\t"
+      "st -Y, %[b]\n\t"
+      "movw r28, r26\n"
+      "4:\n\t"
+      "st X, __zero_reg__\n\t"   // the delimiter; the last block ends at it
+      "mov %[b], r26\n\t"
+      "sub %[b], r28\n\t"
+      "inc %[b]\n\t"
+      "st -Y, %[b]\n\t"
+      "pop %[b]\n\t"
+      "pop %[b]\n\t"
+      : [src] "=&z"(src), [o] "+x"(o), [cp] "+b"(cp1), [crc] "+d"(crc), [n] "+r"(n),
+        [b] "+r"(seq)
+      : [pl] "r"(payload), [id] "r"(id), [rest] "r"(rest), [k16] "r"(static_cast<uint8_t>(16)),
+        [k32] "r"(static_cast<uint8_t>(32))
+      : "memory");
+#else
   FastCobs w{out, out + 1};
   uint16_t crc = crc_step(0xFFFFu, id);
   w.put(id);
@@ -168,6 +243,7 @@ uint16_t frame_encode(uint8_t id, uint8_t seq, const uint8_t* payload, uint16_t 
   w.put(static_cast<uint8_t>(crc >> 8));
   *w.code_p = static_cast<uint8_t>(w.o - w.code_p);
   *w.o = 0;
+#endif
   return wire;
 }
 

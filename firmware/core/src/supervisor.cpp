@@ -8,6 +8,7 @@
 #include <string.h>
 
 #include "fivebar/fixed.h"
+#include "fivebar/hal.h"
 #include "fivebar/pid.h"
 
 namespace fivebar {
@@ -17,13 +18,21 @@ void Supervisor::reset() {
   fault_value_ = 0;
   fault_joint_ = kNoJoint;
   for (uint8_t j = 0; j < kJoints; ++j) {
-    vel_filt_[j] = 0;
-    sat_ticks_[j] = 0;
-    stall_ticks_[j] = 0;
-    sp_ref_[j] = 0;
+    js_[j].vel = 0;
+    js_[j].still = 0;
+    js_[j].sp_ref = 0;
+    js_[j].sat = 0;
   }
+  sync_noise();
   hb_left_ = 0;
   state_ = ST_DISARMED;  // motors off at power-on
+}
+
+// The noise window starts afresh (at reset and ClearFault): only new impossible
+// transitions count.
+void Supervisor::sync_noise() {
+  for (uint8_t j = 0; j < kJoints; ++j) err_old_[j] = err_new_[j] = hal::encoder_errors(j);
+  noise_left_ = kEncoderNoiseHalfWindow;
 }
 
 void Supervisor::set_state(uint8_t s) {
@@ -31,7 +40,7 @@ void Supervisor::set_state(uint8_t s) {
   const uint8_t old = state_;
   state_ = s;
   if (s == ST_ARMED || s == ST_RUNNING) {
-    for (uint8_t j = 0; j < kJoints; ++j) { sat_ticks_[j] = 0; stall_ticks_[j] = 0; }
+    for (uint8_t j = 0; j < kJoints; ++j) js_[j].sat = 0;
   }
   post_event(EV_STATE_CHANGE, kNoJoint, old);
 }
@@ -59,6 +68,7 @@ uint8_t Supervisor::clear(bool estop_input) {
   faults_ = 0;
   fault_joint_ = kNoJoint;
   fault_value_ = 0;
+  sync_noise();
   post_event(EV_FAULT_CLEARED, kNoJoint, 0);
   set_state(ST_DISARMED);
   return E_OK;
@@ -96,90 +106,279 @@ __attribute__((always_inline)) inline bool beyond(int32_t v, uint16_t lim) {
   return static_cast<uint32_t>(v) + lim > 2ul * lim;
 }
 
-}  // namespace
-
-// Speed estimate in counts/s: v += (1000*delta - v) / 8 (8 ms time constant), with delta
-// saturated to int16 (a larger step trips ENCODER anyway); `target` = 1000*sat16(delta).  The joint is a template
-// argument: with LTO every address is then a constant (no index arithmetic in the tick).
-template <uint8_t J>
-__attribute__((always_inline)) inline int32_t Supervisor::filter_speed(int32_t target) {
-  int32_t v = vel_filt_[J];
-  v += pq::asr3_32(target - v);
-  vel_filt_[J] = v;
-  return v;
+// Following error in counts (setpoint rounded to the nearest count), wrapping like int32.
+__attribute__((always_inline)) inline int32_t following_error(int32_t sp_q16, int32_t pos) {
+  return static_cast<int32_t>(static_cast<uint32_t>(static_cast<int32_t>(round_q16(sp_q16))) -
+                              static_cast<uint32_t>(pos));
 }
 
-// Violations found by a joint's pass (handled by trip_joint).
-enum : uint8_t { V_LIMITS = 1, V_STALL = 2, V_SATURATION = 4 };
+}  // namespace
 
-// One joint's checks (motors on); the trips are out of line (rare).
+// Speed estimate in counts/s: v += (1000*sat16(delta) - v) / 8 (8 ms time constant; a step
+// beyond kEncoderMaxStep trips ENCODER anyway).  The joint is a template argument: with LTO
+// every address is a constant.
+
+// What a joint's common pass found (joint_rare() acts on it).
+enum : uint8_t { K_BIG = 1, K_NEW = 2, K_LIM = 4, K_PUSH = 8, K_SAT = 16 };
+static_assert(kEncoderFaultTicks == 150, "the AVR pass has it as a literal");
+static_assert(K_BIG == 1 && K_NEW == 2 && K_LIM == 4 && K_PUSH == 8 && K_SAT == 16, "the AVR pass writes these");
+
+#if defined(__AVR__) && defined(__AVR_HAVE_MUL__)
+// AVR: the common pass of a joint as one compare chain over registers (GCC's code for the C
+// below took ~200 cycles a joint, most of them register shuffles and saves).  The same
+// arithmetic as the C version, step for step; X walks the joint's record
+// {still, vel[4], sp_ref[2], sat[2]}, Y the Config, Z the SupervisorInput.
+uint8_t Supervisor::joint_flags(const uint8_t* zp, const uint8_t* yp, Joint* jp, int16_t duty, uint8_t J, bool sat) {
+  static_assert(offsetof(Joint, still) == 0 && offsetof(Joint, vel) == 1 && offsetof(Joint, sp_ref) == 5 &&
+                    offsetof(Joint, sat) == 7, "the asm walks Joint in this order");
+  uint8_t f, k;
+  uint32_t a, b;
+  asm volatile(
+      "ldi %[f], 0\n\t"
+      // delta: 0, small (1000*d by MULSU/MULS) or big (joint_rare does it all)
+      "ldd %A[a], Z+%[od]\n\t" "ldd %B[a], Z+%[od]+1\n\t" "ldd %C[a], Z+%[od]+2\n\t" "ldd %D[a], Z+%[od]+3\n\t"
+      "mov r0, %A[a]\n\t" "or r0, %B[a]\n\t" "or r0, %C[a]\n\t" "or r0, %D[a]\n\t"
+      "brne 1f\n\t"
+      "clr %A[b]\n\t" "clr %B[b]\n\t" "movw %C[b], %A[b]\n\t"
+      "ld %[k], X+\n\t"
+      "cpse %[k], __zero_reg__\n\t" "rjmp 3f\n\t"
+      "ori %[f], 2\n\t" "rjmp 3f\n"
+      "1:\n\t"
+      // |delta| <= kEncoderMaxStep: delta + 64 <= 128 unsigned
+      "movw %A[b], %A[a]\n\t" "movw %C[b], %C[a]\n\t" "ldi %[k], %[ms]\n\t"
+      "add %A[b], %[k]\n\t" "adc %B[b], __zero_reg__\n\t" "adc %C[b], __zero_reg__\n\t" "adc %D[b], __zero_reg__\n\t"
+      "ldi %[k], 2*%[ms]+1\n\t"
+      "cp %A[b], %[k]\n\t" "cpc %B[b], __zero_reg__\n\t" "cpc %C[b], __zero_reg__\n\t" "cpc %D[b], __zero_reg__\n\t"
+      "brcs 2f\n\t"
+      "ldi %[f], 1\n\t" "rjmp 99f\n"
+      "2:\n\t"
+      // 1000 = 3 * 256 + 232; MULSU/MULS leave the product's sign in the carry
+      "ldi %[k], 232\n\t" "mulsu %A[a], %[k]\n\t" "movw %A[b], r0\n\t" "sbc %C[b], %C[b]\n\t" "mov %D[b], %C[b]\n\t"
+      "ldi %[k], 3\n\t" "muls %A[a], %[k]\n\t" "sbc %[k], %[k]\n\t"
+      "add %B[b], r0\n\t" "adc %C[b], r1\n\t" "adc %D[b], %[k]\n\t" "clr __zero_reg__\n\t"
+      "adiw r26, 1\n\t" "clr %[k]\n\t" "ori %[f], 2\n"
+      "3:\n\t"
+      // v += (target - v) >> 3; still = min(still + 1, 255)
+      "ld %A[a], X+\n\t" "ld %B[a], X+\n\t" "ld %C[a], X+\n\t" "ld %D[a], X+\n\t"
+      "sub %A[b], %A[a]\n\t" "sbc %B[b], %B[a]\n\t" "sbc %C[b], %C[a]\n\t" "sbc %D[b], %D[a]\n\t"
+      "asr %D[b]\n\t" "ror %C[b]\n\t" "ror %B[b]\n\t" "ror %A[b]\n\t"
+      "asr %D[b]\n\t" "ror %C[b]\n\t" "ror %B[b]\n\t" "ror %A[b]\n\t"
+      "asr %D[b]\n\t" "ror %C[b]\n\t" "ror %B[b]\n\t" "ror %A[b]\n\t"
+      "add %A[a], %A[b]\n\t" "adc %B[a], %B[b]\n\t" "adc %C[a], %C[b]\n\t" "adc %D[a], %D[b]\n\t"
+      "st -X, %D[a]\n\t" "st -X, %C[a]\n\t" "st -X, %B[a]\n\t" "st -X, %A[a]\n\t"
+      "cpi %[k], 0xFF\n\t" "breq 4f\n\t" "inc %[k]\n"
+      "4:\n\t" "st -X, %[k]\n\t"
+      // |v| > vel_limit: v >= 0 compares the limit with v; v < 0 takes the sign of v + limit
+      "ldd %A[b], Y+%[ovl]\n\t" "ldd %B[b], Y+%[ovl]+1\n\t"
+      "sbrc %D[a], 7\n\t" "rjmp 5f\n\t"
+      "cp %A[b], %A[a]\n\t" "cpc %B[b], %B[a]\n\t" "cpc __zero_reg__, %C[a]\n\t" "cpc __zero_reg__, %D[a]\n\t"
+      "brcc 6f\n\t" "ori %[f], 4\n\t" "rjmp 6f\n"
+      "5:\n\t"
+      "mov r0, %A[a]\n\t" "add r0, %A[b]\n\t" "mov r0, %B[a]\n\t" "adc r0, %B[b]\n\t"
+      "mov r0, %C[a]\n\t" "adc r0, __zero_reg__\n\t" "mov r0, %D[a]\n\t" "adc r0, __zero_reg__\n\t"
+      "sbrc r0, 7\n\t" "ori %[f], 4\n"
+      "6:\n\t"
+      // a new count (or none yet): the soft limits, and the stall reference = the setpoint
+      "ldd %A[b], Z+%[op]\n\t" "ldd %B[b], Z+%[op]+1\n\t" "ldd %C[b], Z+%[op]+2\n\t" "ldd %D[b], Z+%[op]+3\n\t"
+      "sbrs %[f], 1\n\t" "rjmp 7f\n\t"
+      "sbrc %[j], 0\n\t" "adiw r28, 2\n\t"
+      "ldd %A[a], Y+%[osmin]\n\t" "ldd %B[a], Y+%[osmin]+1\n\t" "ldd %C[a], Y+%[osmin]+2\n\t" "ldd %D[a], Y+%[osmin]+3\n\t"
+      "cp %A[b], %A[a]\n\t" "cpc %B[b], %B[a]\n\t" "cpc %C[b], %C[a]\n\t" "cpc %D[b], %D[a]\n\t"
+      "brge 61f\n\t" "ori %[f], 4\n"
+      "61:\n\t"
+      "ldd %A[a], Y+%[osmax]\n\t" "ldd %B[a], Y+%[osmax]+1\n\t" "ldd %C[a], Y+%[osmax]+2\n\t" "ldd %D[a], Y+%[osmax]+3\n\t"
+      "cp %A[a], %A[b]\n\t" "cpc %B[a], %B[b]\n\t" "cpc %C[a], %C[b]\n\t" "cpc %D[a], %D[b]\n\t"
+      "brge 62f\n\t" "ori %[f], 4\n"
+      "62:\n\t"
+      "sbrc %[j], 0\n\t" "sbiw r28, 2\n\t"
+      "ldd %A[a], Z+%[os]+1\n\t" "ldd %B[a], Z+%[os]+2\n\t"
+      "adiw r26, 5\n\t" "st X+, %A[a]\n\t" "st X, %B[a]\n\t" "sbiw r26, 6\n"
+      "7:\n\t"
+      // |round(sp) - pos| > ferr_limit: round = high word of sp + 0x8000 (bit 7 of byte 1 is the
+      // carry), sign-extended; e = (C, D, A, B) little-endian
+      "ldd %B[a], Z+%[os]+1\n\t" "ldd %C[a], Z+%[os]+2\n\t" "ldd %D[a], Z+%[os]+3\n\t"
+      "lsl %B[a]\n\t" "adc %C[a], __zero_reg__\n\t" "adc %D[a], __zero_reg__\n\t"
+      "mov %A[a], %D[a]\n\t" "lsl %A[a]\n\t" "sbc %A[a], %A[a]\n\t" "mov %B[a], %A[a]\n\t"
+      "sub %C[a], %A[b]\n\t" "sbc %D[a], %B[b]\n\t" "sbc %A[a], %C[b]\n\t" "sbc %B[a], %D[b]\n\t"
+      "ldd %A[b], Y+%[ofl]\n\t" "ldd %B[b], Y+%[ofl]+1\n\t"
+      "sbrc %B[a], 7\n\t" "rjmp 8f\n\t"
+      "cp %A[b], %C[a]\n\t" "cpc %B[b], %D[a]\n\t" "cpc __zero_reg__, %A[a]\n\t" "cpc __zero_reg__, %B[a]\n\t"
+      "brcc 9f\n\t" "ori %[f], 4\n\t" "rjmp 9f\n"
+      "8:\n\t"
+      "mov r0, %C[a]\n\t" "add r0, %A[b]\n\t" "mov r0, %D[a]\n\t" "adc r0, %B[b]\n\t"
+      "mov r0, %A[a]\n\t" "adc r0, __zero_reg__\n\t" "mov r0, %B[a]\n\t" "adc r0, __zero_reg__\n\t"
+      "sbrc r0, 7\n\t" "ori %[f], 4\n"
+      "9:\n\t"
+      // |duty| > kEncoderFaultDuty (duty + D > 2 D unsigned), only without a count change (a
+      // count change restarts the stall reference: nothing to check)
+      "sbrc %[f], 1\n\t" "rjmp 10f\n\t"
+      "movw %A[a], %A[du]\n\t"
+      "subi %A[a], lo8(-%[fd])\n\t" "sbci %B[a], hi8(-%[fd])\n\t"
+      "cpi %A[a], lo8(2*%[fd]+1)\n\t" "ldi %[k], hi8(2*%[fd]+1)\n\t" "cpc %B[a], %[k]\n\t"
+      "brcs 10f\n\t"
+      // pushing hard without a count: a rule can trip only after kEncoderFaultTicks ticks or
+      // with kEncoderStallTravel counts of travel (Q8) in the duty's direction; else nothing
+      "ld %[k], X\n\t" "cpi %[k], 151\n\t" "brsh 12f\n\t"
+      "ldd %C[a], Z+%[os]+1\n\t" "ldd %D[a], Z+%[os]+2\n\t"
+      "adiw r26, 5\n\t" "ld %A[b], X+\n\t" "ld %B[b], X\n\t" "sbiw r26, 6\n\t"
+      "sub %C[a], %A[b]\n\t" "sbc %D[a], %B[b]\n\t"
+      "sbrc %B[du], 7\n\t" "rjmp 13f\n\t"
+      "cpi %C[a], lo8(%[tr])\n\t" "ldi %[k], hi8(%[tr])\n\t" "cpc %D[a], %[k]\n\t" "brlt 10f\n\t" "rjmp 12f\n"
+      "13:\n\t"
+      "cpi %C[a], lo8(1-%[tr])\n\t" "ldi %[k], hi8(1-%[tr])\n\t" "cpc %D[a], %[k]\n\t" "brge 10f\n"
+      "12:\n\t" "ori %[f], 8\n"
+      "10:\n\t"
+      // the saturation timer: ++sat > kPwmSaturationTicks, or 0
+      "adiw r26, 7\n\t"
+      "tst %[sat]\n\t" "brne 11f\n\t"
+      "st X+, __zero_reg__\n\t" "st X, __zero_reg__\n\t" "rjmp 99f\n"
+      "11:\n\t"
+      "ld %A[a], X+\n\t" "ld %B[a], X\n\t" "subi %A[a], 0xFF\n\t" "sbci %B[a], 0xFF\n\t"
+      "st X, %B[a]\n\t" "st -X, %A[a]\n\t"
+      "cpi %A[a], lo8(%[st]+1)\n\t" "ldi %[k], hi8(%[st]+1)\n\t" "cpc %B[a], %[k]\n\t"
+      "brcs 99f\n\t" "ori %[f], 16\n"
+      "99:"
+      : [f] "=&d"(f), [k] "=&a"(k), [a] "=&a"(a), [b] "=&r"(b), "+x"(jp), "+y"(yp)
+      : "z"(zp), [ms] "M"(kEncoderMaxStep), [j] "r"(J), [du] "r"(duty), [sat] "r"(sat),
+        [od] "I"(offsetof(SupervisorInput, delta)), [op] "I"(offsetof(SupervisorInput, pos)),
+        [os] "I"(offsetof(SupervisorInput, sp_q16)),
+        [ovl] "I"(offsetof(Config, vel_limit)), [ofl] "I"(offsetof(Config, ferr_limit)),
+        [osmin] "I"(offsetof(Config, soft_min)), [osmax] "I"(offsetof(Config, soft_max)),
+        [fd] "i"(kEncoderFaultDuty), [st] "i"(kPwmSaturationTicks), [tr] "i"(kEncoderStallTravel * 256)
+      : "memory");
+  return f;
+}
+#else
+// The common pass of a joint: the speed filter, the count-change bookkeeping, the limits as
+// range tests, the duty and saturation tests; what it finds goes to joint_rare().
+template <uint8_t J>
+__attribute__((always_inline)) inline uint8_t Supervisor::joint_flags(const Config& c, const SupervisorInput& in) {
+  Joint& js = js_[J];
+  const int32_t delta = in.delta[J];
+  uint8_t f = 0;
+  int32_t target = 0;
+  uint8_t n = js.still;  // 0 = no reference yet (first tick with the motors on)
+  if (delta != 0) {
+    if (static_cast<uint32_t>(delta) + static_cast<uint32_t>(kEncoderMaxStep) > 2u * kEncoderMaxStep) return K_BIG;
+    target = pq::mul_1000_i8(static_cast<int8_t>(delta));
+    n = 0;
+    f = K_NEW;
+  } else if (n == 0) {
+    f = K_NEW;
+  }
+  int32_t v = js.vel;
+  v += pq::asr3_32(target - v);
+  js.vel = v;
+  if (n != 0xFF) ++n;
+  js.still = n;
+  if (beyond(v, c.vel_limit[J])) f |= K_LIM;
+  const int32_t pos = in.pos[J];
+  const int32_t sp = in.sp_q16[J];
+  if (f & K_NEW) {
+    // The position changed (or is new): the soft limits.  An unchanged count passed them
+    // last tick, and the limits only change while the motors are off.
+    if (pos < c.soft_min[J] || pos > c.soft_max[J]) f |= K_LIM;
+    js.sp_ref = static_cast<int16_t>(static_cast<uint32_t>(sp) >> 8);  // the stall reference
+  }
+  if (beyond(following_error(sp, pos), c.ferr_limit[J])) f |= K_LIM;
+  const int16_t duty = in.duty[J];
+  // (a count change restarts the stall reference: nothing to check then)
+  if (!(f & K_NEW) && static_cast<uint16_t>(static_cast<uint16_t>(duty) + kEncoderFaultDuty) > 2u * kEncoderFaultDuty)
+    f |= K_PUSH;
+  if (in.saturated[J]) {
+    if (++js.sat > kPwmSaturationTicks) f |= K_SAT;
+  } else {
+    js.sat = 0;
+  }
+  return f;
+}
+#endif
+
 template <uint8_t J>
 __attribute__((always_inline)) inline void Supervisor::check_joint(const Config& c, const SupervisorInput& in) {
-  const int32_t delta = in.delta[J];
-  // One range test serves the ENCODER step limit and the speed estimate's fast multiply.
-  int32_t target;
-  uint8_t bad = 0;
-  if (static_cast<uint32_t>(delta) + static_cast<uint32_t>(kEncoderMaxStep) <= 2u * kEncoderMaxStep) {
-    target = pq::mul_1000_i8(static_cast<int8_t>(delta));
-  } else {
-    target = mul_1000_big(delta);
-    bad = 1;
+#if defined(__AVR__) && defined(__AVR_HAVE_MUL__)
+  // Z: the joint's pos (delta at +8, sp at +16); Y: the Config + 2J (vel_limit at +44,
+  // ferr_limit at +48; soft_min at +28 + 2J: the asm steps Y by 2 for joint 1).  Constant
+  // addresses here (J is a template argument), so the callee does no index arithmetic.
+  const uint8_t f = joint_flags(reinterpret_cast<const uint8_t*>(&in) + 4 * J, reinterpret_cast<const uint8_t*>(&c) + 2 * J,
+                                &js_[J], in.duty[J], J, in.saturated[J]);
+#else
+  const uint8_t f = joint_flags<J>(c, in);
+#endif
+  if (f) joint_rare(c, in, J, f);
+}
+
+// A joint's pass found something (rare): trips in the order of the fault table (the limits
+// re-checked one by one, first fault's value kept), or a stall check.
+void Supervisor::joint_rare(const Config& c, const SupervisorInput& in, uint8_t j, uint8_t f) {
+  if (f & K_BIG) filter_big(in, j);  // a step beyond kEncoderMaxStep: the speed saturates it to int16
+  if (f & (K_BIG | K_LIM)) {
+    trip_limits(c, in, j);
+    return;
   }
-  const int32_t vel = filter_speed<J>(target);
-  const int32_t pos = in.pos[J];
-  // Following error in counts (setpoint rounded to the nearest count), wrapping like int32.
-  const int32_t ferr = static_cast<int32_t>(static_cast<uint32_t>(static_cast<int32_t>(round_q16(in.sp_q16[J]))) -
-                                            static_cast<uint32_t>(pos));
-  // The position, speed and step limits in one test each; trip_joints() re-checks them in
-  // the order of the fault table (first fault's value kept).
-  if (bad || pos < c.soft_min[J] || pos > c.soft_max[J] || beyond(ferr, c.ferr_limit[J]) ||
-      beyond(vel, c.vel_limit[J]))
-    bad = V_LIMITS;
-  // Encoder: high duty but the count does not move while the setpoint runs away from it
-  // or while a large error persists (a cut wire or a stall; supervisor.h).
-  const int16_t duty = in.duty[J];
-  if (delta == 0 && static_cast<uint16_t>(static_cast<uint16_t>(duty) + kEncoderFaultDuty) > 2u * kEncoderFaultDuty) {
-    // The stretch starts at its first tick: the setpoint travel is counted from there.
-    const uint16_t sp_lo = static_cast<uint16_t>(ferr + pos);  // the rounded setpoint's low word
-    uint16_t n = stall_ticks_[J];
-    if (n == 0) sp_ref_[J] = sp_lo;
-    const int16_t travel = static_cast<int16_t>(sp_lo - sp_ref_[J]);  // wraps: differences only
-    if (n < 0xFFFF) stall_ticks_[J] = ++n;
-    if (static_cast<uint16_t>(static_cast<uint16_t>(travel) + kEncoderFaultTravel) > 2u * kEncoderFaultTravel ||
-        (n > kEncoderFaultTicks && beyond(ferr, static_cast<uint16_t>(kEncoderHoldError))))
-      bad |= V_STALL;
-  } else {
-    stall_ticks_[J] = 0;
+  const uint8_t* const in4 = reinterpret_cast<const uint8_t*>(&in) + 4 * j;
+  const int16_t duty = ld<int16_t>(in4 - 2 * j + offsetof(SupervisorInput, duty));
+  if (f & K_PUSH) {
+    // Stall / blind encoder (supervisor.h): the PID pushes hard.
+    const int32_t sp = ld<int32_t>(in4 + offsetof(SupervisorInput, sp_q16));
+    const int32_t ferr = following_error(sp, ld<int32_t>(in4 + offsetof(SupervisorInput, pos)));
+    const Joint& js = js_[j];
+    const int16_t travel = static_cast<int16_t>(static_cast<uint16_t>(static_cast<uint32_t>(sp) >> 8) -
+                                                static_cast<uint16_t>(js.sp_ref));
+    if (duty > 0 ? (travel >= kEncoderStallTravel * 256 && ferr >= kEncoderStallTravel)
+                 : (travel <= -kEncoderStallTravel * 256 && ferr <= -kEncoderStallTravel)) {
+      // the joint does not follow and the count cannot tell why: a stall or a blind encoder
+      trip(F_FOLLOWING_ERROR, j, ferr);
+      trip(F_ENCODER, j, duty);
+    }
+    if (js.still > kEncoderFaultTicks && beyond(ferr, static_cast<uint16_t>(kEncoderHoldError)))
+      trip(F_ENCODER, j, duty);  // a stall while holding
   }
-  if (in.saturated[J]) {
-    if (++sat_ticks_[J] > kPwmSaturationTicks) bad |= V_SATURATION;
-  } else {
-    sat_ticks_[J] = 0;
+  if (f & K_SAT) trip(F_PWM_SATURATION, j, duty);
+}
+
+// The speed estimate for any step (while the motors are off, and for big steps).
+void Supervisor::filter_big(const SupervisorInput& in, uint8_t j) {
+  int32_t& v = js_[j].vel;
+  v += pq::asr3_32(mul_1000_big(in.delta[j]) - v);
+}
+
+// Encoder noise (any state): hal::encoder_errors rose by kEncoderNoiseErrors or more since
+// the reference taken 50..100 ticks ago, so any 4 impossible transitions within 50 ms trip
+// at the 4th (a clean encoder never makes one).  Value: the errors seen in the window.
+template <uint8_t J>
+__attribute__((always_inline)) inline void Supervisor::check_noise(uint8_t refresh) {
+  const uint8_t e = hal::encoder_errors(J);
+  const uint8_t seen = static_cast<uint8_t>(e - err_old_[J]);
+  if (seen >= kEncoderNoiseErrors) trip(F_ENCODER, J, seen);
+  if (refresh) {
+    err_old_[J] = err_new_[J];
+    err_new_[J] = e;
   }
-  // Trips after the pass, so that nothing of it is alive across a call.
-  if (bad) trip_joint(c, in, J, bad);
 }
 
 void Supervisor::check(const Config& c, const SupervisorInput& in) {
   if (hb_left_) --hb_left_;
   if (in.estop) trip(F_ESTOP, kNoJoint, 1);
+  {
+    uint8_t refresh = 0;
+    if (--noise_left_ == 0) {
+      noise_left_ = kEncoderNoiseHalfWindow;
+      refresh = 1;
+    }
+    check_noise<0>(refresh);
+    check_noise<1>(refresh);
+  }
   if (!motors_active()) {  // the speed estimate runs in every state
-    filter_speed<0>(mul_1000_big(in.delta[0]));
-    filter_speed<1>(mul_1000_big(in.delta[1]));
+    filter_big(in, 0);
+    filter_big(in, 1);
+    js_[0].still = js_[1].still = 0;  // the first tick with the motors on checks everything
     return;
   }
   if (in.overrun) trip(F_TICK_OVERRUN, kNoJoint, in.overrun_cycles);
   if (hb_left_ == 0) trip(F_HEARTBEAT, kNoJoint, c.heartbeat_timeout_ms);
   check_joint<0>(c, in);
   check_joint<1>(c, in);
-}
-
-// A check failed (rare): trips in the order of the fault table (first fault's value kept).
-void Supervisor::trip_joint(const Config& c, const SupervisorInput& in, uint8_t j, uint8_t bad) {
-  if (bad & V_LIMITS) trip_limits(c, in, j);
-  const int16_t duty = in.duty[j];
-  if (bad & V_STALL) trip(F_ENCODER, j, duty);
-  if (bad & V_SATURATION) trip(F_PWM_SATURATION, j, duty);
 }
 
 void Supervisor::trip_limits(const Config& c, const SupervisorInput& in, uint8_t j) {
@@ -192,7 +391,7 @@ void Supervisor::trip_limits(const Config& c, const SupervisorInput& in, uint8_t
   const int32_t ferr = static_cast<int32_t>(
       static_cast<uint32_t>(static_cast<int32_t>(round_q16(ld<int32_t>(in4 + offsetof(SupervisorInput, sp_q16))))) -
       static_cast<uint32_t>(pos));
-  const int32_t vel = vel_filt_[j];
+  const int32_t vel = js_[j].vel;
   if (pos < ld<int32_t>(c4 + offsetof(Config, soft_min)) || pos > ld<int32_t>(c4 + offsetof(Config, soft_max)))
     trip(F_SOFT_LIMIT, j, pos);
   if (beyond(ferr, ld<uint16_t>(c2 + offsetof(Config, ferr_limit)))) trip(F_FOLLOWING_ERROR, j, ferr);

@@ -100,37 +100,38 @@ void Player::reset() {
   mode_ = IDLE;
 }
 
-// d = (int64)D << shift for a shift that is a multiple of 8 (the storage scales of the
-// contract: 32, 24, 16, 8, 0): byte moves instead of a 64-bit shift loop (__ashldi3).
-// `d` must be zero already.
-__attribute__((always_inline)) inline void load_scaled(uint8_t* d, const uint8_t* p, uint8_t shift) {
-#ifdef FIVEBAR_LE
-  const uint8_t off = static_cast<uint8_t>(shift >> 3);
-  memcpy(d + off, p, 4);
-  if (p[3] & 0x80) memset(d + off + 4, 0xFF, static_cast<uint8_t>(4 - off));
-#else
-  int64_t v = static_cast<int64_t>(static_cast<uint64_t>(static_cast<int64_t>(ld_i32(p))) << shift);
-  memcpy(d, &v, 8);
-#endif
-}
-
 void Player::load(const TrajStore& t, uint8_t s) {
   const uint8_t* p = t.segment(s);
   n_ticks_ = segment_ticks(p);
   p += 2;
-  memset(j_, 0, sizeof(j_));
+  static_assert(kDShift[0] == 32 && kDShift[1] == 24 && kDShift[2] == 16 && kDShift[3] == 8 &&
+                kDShift[4] == 0 && kDShift[5] == 0, "the byte layout below");
   for (uint8_t j = 0; j < kJoints; ++j, p += 36) {
-    // d[i] = (int64)D_i << (48 - F_i): the storage scales of the contract.
+    // d[i] = (int64)D_i << (48 - F_i): the storage scales are whole bytes (4, 3, 2, 1, 0, 0),
+    // so each value is zeros below, the four bytes, then the sign above.
+#if defined(__AVR__)
+    // Straight-line stores (no memset first, no 64-bit shift): ~400 cycles for both joints
+    // against ~1,200 for memset + memcpy + sign fills (a segment change is in the tick).
     uint8_t* d = reinterpret_cast<uint8_t*>(j_[j].d);
-    load_scaled(d + 0, p + 0, kDShift[0]);
-    load_scaled(d + 8, p + 4, kDShift[1]);
-    load_scaled(d + 16, p + 8, kDShift[2]);
-    load_scaled(d + 24, p + 12, kDShift[3]);
-    load_scaled(d + 32, p + 16, kDShift[4]);
-    load_scaled(d + 40, p + 20, kDShift[5]);
-#ifdef FIVEBAR_LE
-    memcpy(j_[j].g, p + 24, sizeof(j_[j].g));  // three little-endian int32
+    const uint8_t* q = p;
+    asm volatile(
+        ".macro fb_val zeros, signs\n\t"
+        ".rept \\zeros\n\t" "st X+, __zero_reg__\n\t" ".endr\n\t"
+        ".rept 4\n\t" "ld r24, Z+\n\t" "st X+, r24\n\t" ".endr\n\t"
+        ".if \\signs\n\t" "lsl r24\n\t" "sbc r24, r24\n\t"
+        ".rept \\signs\n\t" "st X+, r24\n\t" ".endr\n\t" ".endif\n\t"
+        ".endm\n\t"
+        "fb_val 4, 0\n\t" "fb_val 3, 1\n\t" "fb_val 2, 2\n\t"
+        "fb_val 1, 3\n\t" "fb_val 0, 4\n\t" "fb_val 0, 4\n\t"
+        ".rept 12\n\t" "ld r24, Z+\n\t" "st X+, r24\n\t" ".endr\n\t"  // g[0..2]
+        ".purgem fb_val\n\t"
+        : "+x"(d), "+z"(q)
+        :
+        : "r24", "memory");
 #else
+    for (uint8_t i = 0; i < 6; ++i) {
+      j_[j].d[i] = static_cast<int64_t>(static_cast<uint64_t>(static_cast<int64_t>(ld_i32(p + 4 * i))) << kDShift[i]);
+    }
     for (uint8_t i = 0; i < 3; ++i) j_[j].g[i] = ld_i32(p + 24 + 4 * i);
 #endif
   }
@@ -172,24 +173,55 @@ void Player::stop() {
 
 #if defined(__AVR__)
 static_assert(offsetof(JointPlayback, g) == 6 * sizeof(int64_t) && sizeof(JointPlayback) == 60,
-              "advance() walks d[] then g[] of both joints");
+              "advance_out() walks d[] then g[] of both joints");
 #endif
 
+#if !defined(__AVR__)
+// (The AVR plays through advance_out() below, which also writes the setpoint.)
 void Player::advance() {
   // Per joint, ascending order: d0 += d1; d1 += d2; ... d4 += d5 (each with the old
   // next value), then g0 += g1; g1 += g2 (all wrap-around).
+  for (uint8_t j = 0; j < kJoints; ++j) {
+    JointPlayback& s = j_[j];
+    for (uint8_t i = 0; i < 5; ++i) add64_to(&s.d[i], &s.d[i + 1]);
+    s.g[0] = wrap_add32(s.g[0], s.g[1]);
+    s.g[1] = wrap_add32(s.g[1], s.g[2]);
+  }
+}
+#endif
+
 #if defined(__AVR__)
-  // One add/adc chain straight through memory: X walks d0..d4 while Z walks d1..d5, so
-  // the pointers of one addition are already those of the next (7 cycles a byte;
-  // avr-gcc 5.4 calls __adddi3 and shuffles 16 registers for each int64 add).  After
-  // joint 0's g adds, Z points at joint 1's d[0].
+static_assert(offsetof(PidInput, sp_q16) == 0 && offsetof(PidInput, vel_q48) == 4 &&
+              offsetof(PidInput, g_q20) == 12 && sizeof(PidInput) == 25, "advance_out's displacements");
+
+void Player::advance_out(PidInput out[kJoints]) {
+  // advance() as one add/adc chain straight through memory: X walks d0..d4 while Z walks
+  // d1..d5, so the pointers of one addition are already those of the next (7 cycles a byte;
+  // avr-gcc 5.4 calls __adddi3 and shuffles 16 registers for each int64 add); after joint
+  // 0's g adds, Z points at joint 1's d[0].  With Y on out[j], the old bytes that d0 += d1
+  // and g0 += g1 read anyway are stored on the way (sp_q16 = bytes 4..7 of d0, vel_q48 =
+  // d1, g_q20 = g0), so the setpoint costs 2 cycles a byte instead of step()'s separate
+  // copy (~110 a joint).  (std leaves the carry alone.)
   static_assert(kJoints == 2, "the asm runs two joints");
   int64_t* x = &j_[0].d[0];
   const int64_t* z = &j_[0].d[1];
   uint8_t joints = kJoints, adds;
   asm volatile(
+      "push r28\n\t"
+      "push r29\n\t"
+      "movw r28, %[out]\n"
       "1:\n\t"
-      "ldi %[adds], 5\n"
+      // d0 += d1: old d1 -> vel (Y+4..11), old d0 bytes 4..7 -> sp (Y+0..3)
+      "ld __tmp_reg__, Z+\n\t" "std Y+4, __tmp_reg__\n\t" "ld r25, X\n\t" "add r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      "ld __tmp_reg__, Z+\n\t" "std Y+5, __tmp_reg__\n\t" "ld r25, X\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      "ld __tmp_reg__, Z+\n\t" "std Y+6, __tmp_reg__\n\t" "ld r25, X\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      "ld __tmp_reg__, Z+\n\t" "std Y+7, __tmp_reg__\n\t" "ld r25, X\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      "ld __tmp_reg__, Z+\n\t" "std Y+8, __tmp_reg__\n\t" "ld r25, X\n\t" "std Y+0, r25\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      "ld __tmp_reg__, Z+\n\t" "std Y+9, __tmp_reg__\n\t" "ld r25, X\n\t" "std Y+1, r25\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      "ld __tmp_reg__, Z+\n\t" "std Y+10, __tmp_reg__\n\t" "ld r25, X\n\t" "std Y+2, r25\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      "ld __tmp_reg__, Z+\n\t" "std Y+11, __tmp_reg__\n\t" "ld r25, X\n\t" "std Y+3, r25\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      // d1 += d2 ... d4 += d5
+      "ldi %[adds], 4\n"
       "2:\n\t"
       "ld __tmp_reg__, Z+\n\t" "ld r25, X\n\t" "add r25, __tmp_reg__\n\t" "st X+, r25\n\t"
       ".rept 7\n\t"
@@ -197,34 +229,33 @@ void Player::advance() {
       ".endr\n\t"
       "dec %[adds]\n\t"
       "brne 2b\n\t"
-      // X = &d[5], Z = &g[0]: X = &g[0], Z = &g[1] for the two 32-bit adds
+      // X = &d[5], Z = &g[0]: X = &g[0], Z = &g[1]; g0 += g1 with old g0 -> Y+12..15
       "movw r26, r30\n\t"
       "adiw r30, 4\n\t"
-      ".rept 2\n\t"
+      "ld __tmp_reg__, Z+\n\t" "ld r25, X\n\t" "std Y+12, r25\n\t" "add r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      "ld __tmp_reg__, Z+\n\t" "ld r25, X\n\t" "std Y+13, r25\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      "ld __tmp_reg__, Z+\n\t" "ld r25, X\n\t" "std Y+14, r25\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      "ld __tmp_reg__, Z+\n\t" "ld r25, X\n\t" "std Y+15, r25\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
+      // g1 += g2
       "ld __tmp_reg__, Z+\n\t" "ld r25, X\n\t" "add r25, __tmp_reg__\n\t" "st X+, r25\n\t"
       ".rept 3\n\t"
       "ld __tmp_reg__, Z+\n\t" "ld r25, X\n\t" "adc r25, __tmp_reg__\n\t" "st X+, r25\n\t"
       ".endr\n\t"
-      ".endr\n\t"
-      // Z = end of this joint = next joint's d[0]: X = d[0], Z = d[1]
+      // Z = next joint's d[0]: X = d[0], Z = d[1]; Y = out[j + 1]
       "movw r26, r30\n\t"
       "adiw r30, 8\n\t"
+      "adiw r28, 25\n\t"
       "dec %[joints]\n\t"
       "breq 3f\n\t"
-      "rjmp 1b\n"  // (brne cannot reach back this far)
+      "rjmp 1b\n"
       "3:\n\t"
+      "pop r29\n\t"
+      "pop r28\n\t"
       : "+x"(x), "+z"(z), [joints] "+r"(joints), [adds] "=&d"(adds)
-      :
+      : [out] "r"(out)
       : "r25", "memory");
-#else
-  for (uint8_t j = 0; j < kJoints; ++j) {
-    JointPlayback& s = j_[j];
-    for (uint8_t i = 0; i < 5; ++i) add64_to(&s.d[i], &s.d[i + 1]);
-    s.g[0] = wrap_add32(s.g[0], s.g[1]);
-    s.g[1] = wrap_add32(s.g[1], s.g[2]);
-  }
-#endif
 }
+#endif
 
 uint8_t Player::next_segment(const TrajStore& t) {
   // The previous tick was the last of its segment.
@@ -291,24 +322,39 @@ void Player::stop_step() {
   }
 }
 
-uint8_t Player::step(const TrajStore& t, Setpoint& out) {
+uint8_t Player::step(const TrajStore& t, PidInput out[kJoints]) {
   uint8_t event = 0;
   if (mode_ == PLAYING && k_ == n_ticks_) event = next_segment(t);
   const uint8_t m = mode_;
+#if defined(__AVR__)
+  if (m == PLAYING) {  // the common tick: output and advance in one pass
+    advance_out(out);
+    ++k_;
+    return event;
+  }
+#endif
   const bool moving = m == PLAYING || m == STOPPING;
   for (uint8_t j = 0; j < kJoints; ++j) {
     const JointPlayback& s = j_[j];
-    out.sp_q16[j] = hi32(s.d[0]);  // sp_q16 = (int32)(d0 >> 32)
-    out.g_q20[j] = s.g[0];
-    if (moving) memcpy(&out.vel_q48[j], &s.d[1], 8);
-    else memset(&out.vel_q48[j], 0, 8);
+    PidInput& o = out[j];
+#ifdef FIVEBAR_LE
+    // sp_q16 = (int32)(d0 >> 32): the high four bytes (hi32() goes through a stack copy)
+    memcpy(&o.sp_q16, reinterpret_cast<const uint8_t*>(&s.d[0]) + 4, 4);
+#else
+    o.sp_q16 = hi32(s.d[0]);
+#endif
+    o.g_q20 = s.g[0];
+    if (moving) memcpy(&o.vel_q48, &s.d[1], 8);
+    else memset(&o.vel_q48, 0, 8);
   }
+#if !defined(__AVR__)
   if (m == PLAYING) {
     advance();
     ++k_;
-  } else if (m == STOPPING) {
-    stop_step();
+    return event;
   }
+#endif
+  if (m == STOPPING) stop_step();
   return event;
 }
 

@@ -56,10 +56,7 @@ uint8_t g_reset_cause;
 uint8_t g_mcusr __attribute__((section(".noinit")));
 
 // ---- encoders -------------------------------------------------------------
-volatile uint8_t g_enc_prev;  // last port nibble
-// Gray-code step from (old << 2 | new), q = A | B << 1; sequence 0,1,3,2 counts up.
-// 2 marks an impossible jump (both lines changed: an edge was lost).
-const int8_t kQuad[16] = {0, 1, -1, 2, -1, 0, 2, 1, 1, 2, 0, -1, 2, -1, 1, 0};
+// The last sample of the encoder lines (ENC_PIN & ENC_MASK) is kept in GPIOR1: see ENC_VECT.
 
 // ---- motors ---------------------------------------------------------------
 volatile uint8_t g_motors_on;
@@ -68,15 +65,16 @@ volatile uint8_t g_motors_on;
 volatile uint8_t g_rx[RX_SIZE];
 volatile uint8_t g_rx_head, g_rx_tail;  // head written by the ISR
 volatile uint8_t g_tx[TX_SIZE];
-volatile uint8_t g_tx_head, g_tx_tail;  // tail advanced by the ISR
+volatile uint8_t g_tx_head;  // advanced by serial_write
+// The TX tail, advanced by the UDRE vector ~48 times per tick, lives in GPIOR2: in/out
+// (1 cycle) instead of lds/sts (2) there.
+#define TX_TAIL GPIOR2
 // Work for fw_poll(): set by the tick, by every received byte and when the TX ring runs
 // empty.  Every other interrupt (a UART byte out every 10 us, TWI, encoders) wakes the
 // CPU too, and then costs only this one test before it sleeps again.
 // The flag is bit 0 of GPIOR0 (an I/O register): set with one `sbi` in the interrupts and
-// tested with one `sbis` after each of the ~80 wake-ups per tick.
+// tested with one `sbic` after each of the ~80 wake-ups per tick (fivebar_avr_idle).
 #define WORK_SET() (GPIOR0 |= 1)
-#define WORK_TEST() (GPIOR0 & 1)
-#define WORK_CLEAR() (GPIOR0 &= (uint8_t)~1)
 
 // ---- TWI ------------------------------------------------------------------
 volatile uint8_t g_tw_status;
@@ -192,25 +190,157 @@ extern "C" void fivebar_tick_body() {
   s.tick_cycles_last = dur;
   g_in_tick = 0;
   cli();  // UDRIE back on (no UART interrupt in between) if bytes wait in the ring
-  if (g_tx_head != g_tx_tail) UCSR0B |= (1 << UDRIE0);
+  if (g_tx_head != TX_TAIL) UCSR0B |= (1 << UDRIE0);
 }
 
-// Both encoders, x4: one port read, a table step for the encoder that changed.
-ISR(ENC_VECT) {
-  uint8_t now = (uint8_t)((ENC_PIN & ENC_MASK) >> ENC_SHIFT);
-  uint8_t prev = g_enc_prev;
-  g_enc_prev = now;
-  uint8_t changed = (uint8_t)(now ^ prev);
-  if (changed & 3) {
-    int8_t d = kQuad[((prev & 3) << 2) | (now & 3)];
-    if (d == 2) { ++fivebar_avr_stats.enc_errors; ++fivebar_avr_enc_err[0]; }
-    else fivebar_avr_enc[0] += d;
-  }
-  if (changed & 12) {
-    int8_t d = kQuad[(prev & 12) | (now >> 2)];
-    if (d == 2) { ++fivebar_avr_stats.enc_errors; ++fivebar_avr_enc_err[1]; }
-    else fivebar_avr_enc[1] += d;
-  }
+// Both encoders, x4 (up to ~15 edges per tick at the motors' top speed, so every cycle
+// here counts).  Hand-written: avr-gcc's C handler saved 16 registers and indexed a table;
+// this one saves SREG and three registers.  For one encoder with q = A | B << 1 (0, 1, 3, 2
+// counts up): if exactly one of its lines changed, the step is +1 when the old A equals the
+// new B, else -1; if both changed an edge was lost (counted, the count is left alone).
+// The counts change by +-1 in the low byte and carry on only when it wraps (1 in 256).
+// The previous port sample lives in GPIOR1 (in/out instead of lds/sts).
+#define ENC_PREV GPIOR1
+ISR(ENC_VECT, ISR_NAKED) {
+  asm volatile(
+      "push r24\n\t"
+      "in r24, __SREG__\n\t"
+      "push r24\n\t"
+      "push r25\n\t"
+      "push r30\n\t"
+      "in r24, %[pin]\n\t"
+      "andi r24, %[mask]\n\t"     // r24 = new lines
+      "in r25, %[prev]\n\t"       // r25 = old lines
+      "out %[prev], r24\n\t"
+      "mov r30, r25\n\t"
+      "eor r30, r24\n\t"
+      "andi r30, %[m0]\n\t"
+      "breq 5f\n\t"              // its lines did not change
+      "cpi r30, %[m0]\n\t"
+      "breq 3f\n\t"              // both changed: an edge was lost
+      "mov r30, r25\n\t"
+      "lsl r30\n\t"
+      "eor r30, r24\n\t"          // bit B = old A ^ new B: 0 counts up
+      "sbrc r30, %[b0]\n\t"
+      "rjmp 2f\n\t"
+      "lds r30, %[e0]\n\t"        // +1 as x - 0xFFFFFFFF: carry set = no wrap
+      "subi r30, 0xFF\n\t"
+      "sts %[e0], r30\n\t"
+      "brcs 5f\n\t"
+      "rjmp 10f\n"
+      "2:\n\t"
+      "lds r30, %[e0]\n\t"        // -1
+      "subi r30, 1\n\t"
+      "sts %[e0], r30\n\t"
+      "brcc 5f\n\t"
+      "rjmp 11f\n"
+      "3:\n\t"
+      "rjmp 12f\n"
+      "5:\n\t"
+      "mov r30, r25\n\t"
+      "eor r30, r24\n\t"
+      "andi r30, %[m1]\n\t"
+      "breq 9f\n\t"              // its lines did not change
+      "cpi r30, %[m1]\n\t"
+      "breq 7f\n\t"              // both changed: an edge was lost
+      "mov r30, r25\n\t"
+      "lsl r30\n\t"
+      "eor r30, r24\n\t"          // bit B = old A ^ new B: 0 counts up
+      "sbrc r30, %[b1]\n\t"
+      "rjmp 6f\n\t"
+      "lds r30, %[e1]\n\t"        // +1 as x - 0xFFFFFFFF: carry set = no wrap
+      "subi r30, 0xFF\n\t"
+      "sts %[e1], r30\n\t"
+      "brcs 9f\n\t"
+      "rjmp 13f\n"
+      "6:\n\t"
+      "lds r30, %[e1]\n\t"        // -1
+      "subi r30, 1\n\t"
+      "sts %[e1], r30\n\t"
+      "brcc 9f\n\t"
+      "rjmp 14f\n"
+      "7:\n\t"
+      "rjmp 15f\n"
+      "9:\n\t"
+      "pop r30\n\t"
+      "pop r25\n\t"
+      "pop r24\n\t"
+      "out __SREG__, r24\n\t"
+      "pop r24\n\t"
+      "reti\n"
+      // rare paths, out of line (a carry past the low byte: 1 step in 256; a lost edge)
+      "10:\n\t"                  // +1 carried out of the low byte (SREG.C clear)
+      "lds r30, %[e0]+1\n\t"
+      "sbci r30, 0xFF\n\t"
+      "sts %[e0]+1, r30\n\t"
+      "lds r30, %[e0]+2\n\t"
+      "sbci r30, 0xFF\n\t"
+      "sts %[e0]+2, r30\n\t"
+      "lds r30, %[e0]+3\n\t"
+      "sbci r30, 0xFF\n\t"
+      "sts %[e0]+3, r30\n\t"
+      "rjmp 5b\n"
+      "11:\n\t"                  // -1 borrowed from the low byte (SREG.C set)
+      "lds r30, %[e0]+1\n\t"
+      "sbci r30, 0\n\t"
+      "sts %[e0]+1, r30\n\t"
+      "lds r30, %[e0]+2\n\t"
+      "sbci r30, 0\n\t"
+      "sts %[e0]+2, r30\n\t"
+      "lds r30, %[e0]+3\n\t"
+      "sbci r30, 0\n\t"
+      "sts %[e0]+3, r30\n\t"
+      "rjmp 5b\n"
+      "12:\n\t"
+      "lds r30, %[err0]\n\t"
+      "inc r30\n\t"
+      "sts %[err0], r30\n\t"
+      "lds r30, %[errs]\n\t"
+      "subi r30, 0xFF\n\t"
+      "sts %[errs], r30\n\t"
+      "lds r30, %[errs]+1\n\t"
+      "sbci r30, 0xFF\n\t"
+      "sts %[errs]+1, r30\n\t"
+      "rjmp 5b\n"
+      "13:\n\t"                  // +1 carried out of the low byte (SREG.C clear)
+      "lds r30, %[e1]+1\n\t"
+      "sbci r30, 0xFF\n\t"
+      "sts %[e1]+1, r30\n\t"
+      "lds r30, %[e1]+2\n\t"
+      "sbci r30, 0xFF\n\t"
+      "sts %[e1]+2, r30\n\t"
+      "lds r30, %[e1]+3\n\t"
+      "sbci r30, 0xFF\n\t"
+      "sts %[e1]+3, r30\n\t"
+      "rjmp 9b\n"
+      "14:\n\t"                  // -1 borrowed from the low byte (SREG.C set)
+      "lds r30, %[e1]+1\n\t"
+      "sbci r30, 0\n\t"
+      "sts %[e1]+1, r30\n\t"
+      "lds r30, %[e1]+2\n\t"
+      "sbci r30, 0\n\t"
+      "sts %[e1]+2, r30\n\t"
+      "lds r30, %[e1]+3\n\t"
+      "sbci r30, 0\n\t"
+      "sts %[e1]+3, r30\n\t"
+      "rjmp 9b\n"
+      "15:\n\t"
+      "lds r30, %[err1]\n\t"
+      "inc r30\n\t"
+      "sts %[err1], r30\n\t"
+      "lds r30, %[errs]\n\t"
+      "subi r30, 0xFF\n\t"
+      "sts %[errs], r30\n\t"
+      "lds r30, %[errs]+1\n\t"
+      "sbci r30, 0xFF\n\t"
+      "sts %[errs]+1, r30\n\t"
+      "rjmp 9b\n"
+      :
+      : [pin] "I"(_SFR_IO_ADDR(ENC_PIN)), [prev] "I"(_SFR_IO_ADDR(ENC_PREV)), [mask] "M"(ENC_MASK),
+        [m0] "M"(3 << ENC_SHIFT), [m1] "M"(12 << ENC_SHIFT), [b0] "I"(ENC_SHIFT + 1),
+        [b1] "I"(ENC_SHIFT + 3), [e0] "i"(&fivebar_avr_enc[0]), [e1] "i"(&fivebar_avr_enc[1]),
+        [err0] "i"(&fivebar_avr_enc_err[0]), [err1] "i"(&fivebar_avr_enc_err[1]),
+        [errs] "i"(&fivebar_avr_stats.enc_errors));
 }
 
 // E-stop edge: cut the driver at once; the core's supervisor latches the fault in its next tick.
@@ -248,14 +378,14 @@ ISR(UART_UDRE_VECT, ISR_NAKED) {
       "in r30, __SREG__\n\t"
       "push r30\n\t"
       "push r31\n\t"
-      "lds r31, %[tail]\n\t"
+      "in r31, %[tail]\n\t"
       "lds r30, %[head]\n\t"
       "cp r31, r30\n\t"
       "breq 1f\n\t"
       "mov r30, r31\n\t"             // Z = &g_tx[tail]; tail = (tail + 1) & mask
       "inc r31\n\t"
       "andi r31, %[mask]\n\t"
-      "sts %[tail], r31\n\t"
+      "out %[tail], r31\n\t"
       "ldi r31, 0\n\t"
       "subi r30, lo8(-(%[buf]))\n\t"
       "sbci r31, hi8(-(%[buf]))\n\t"
@@ -277,15 +407,17 @@ ISR(UART_UDRE_VECT, ISR_NAKED) {
       "pop r30\n\t"
       "reti\n\t"
       :
-      : [tail] "i"(&g_tx_tail), [head] "i"(&g_tx_head), [buf] "i"(&g_tx[0]),
+      : [tail] "I"(_SFR_IO_ADDR(TX_TAIL)), [head] "i"(&g_tx_head), [buf] "i"(&g_tx[0]),
         [mask] "n"(TX_SIZE - 1), [udr] "n"(_SFR_MEM_ADDR(UDR0)), [ucsrb] "n"(_SFR_MEM_ADDR(UCSR0B)),
         [noudrie] "n"(0xFF & ~(1 << UDRIE0)), [gpior] "I"(_SFR_IO_ADDR(GPIOR0)));
 }
 
 // TWI master: write g_tw_ntx bytes, then (repeated start) read g_tw_nrx bytes.
-// The hot case (0x50, a byte received and acked: 13 of the 14-byte burst's 19 interrupts)
-// is hand-written: it saves three registers instead of the C handler's nine.  Every other
-// status goes on to fivebar_twi_slow() with the registers untouched.
+// Every status of a good transfer is hand-written (a 14-byte burst takes 19 interrupts per
+// tick: ~45 cycles each here against ~115 through the C handler's prologue): 0x50 (a byte
+// received and acked, 13 of them) first, then START, repeated START, SLA+W and data acked,
+// SLA+R acked and the last byte.  NACKs, errors and the write-only STOP go on to
+// fivebar_twi_slow() with the registers untouched.  r1 is not assumed to be zero.
 ISR(TWI_vect, ISR_NAKED) {
   asm volatile(
       "push r30\n\t"
@@ -325,15 +457,114 @@ ISR(TWI_vect, ISR_NAKED) {
       "pop r30\n\t"
       "reti\n"
       "1:\n\t"
+      "push r31\n\t"
+      "cpi r30, 0x08\n\t"
+      "breq 10f\n\t"
+      "cpi r30, 0x10\n\t"
+      "breq 10f\n\t"
+      "cpi r30, 0x40\n\t"
+      "breq 40f\n\t"
+      "cpi r30, 0x58\n\t"
+      "breq 58f\n\t"
+      "cpi r30, 0x18\n\t"
+      "breq 20f\n\t"
+      "cpi r30, 0x28\n\t"
+      "breq 20f\n\t"
+      "98:\n\t"  // NACK, error, write-only STOP: the C handler, registers as on entry
+      "pop r31\n\t"
       "pop r30\n\t"
       "out __SREG__, r30\n\t"
       "pop r30\n\t"
       "jmp fivebar_twi_slow\n\t"
+      "10:\n\t"  // (repeated) START: TWDR = addr << 1 | (ntx ? 0 : 1)
+      "lds r30, %[addr]\n\t"
+      "lsl r30\n\t"
+      "lds r31, %[ntx]\n\t"
+      "cpi r31, 0\n\t"
+      "brne 11f\n\t"
+      "ori r30, 1\n\t"
+      "11:\n\t"
+      "sts %[twdr], r30\n\t"
+      "ldi r30, %[go]\n\t"
+      "sts %[twcr], r30\n\t"
+      "rjmp 99f\n\t"
+      "40:\n\t"  // SLA+R acked: ack the first byte unless it is the only one
+      "lds r31, %[nrx]\n\t"
+      "ldi r30, %[go]\n\t"
+      "cpi r31, 2\n\t"
+      "brlo 41f\n\t"
+      "ldi r30, %[goack]\n\t"
+      "41:\n\t"
+      "sts %[twcr], r30\n\t"
+      "rjmp 99f\n\t"
+      "58:\n\t"  // last byte (nacked): g_tw_rx[g_tw_i++] = TWDR, STOP, idle
+      "push r24\n\t"
+      "push r25\n\t"
+      "lds r24, %[i]\n\t"
+      "lds r30, %[rx]\n\t"
+      "lds r31, %[rx]+1\n\t"
+      "add r30, r24\n\t"
+      "brcc 59f\n\t"
+      "subi r31, 0xFF\n\t"
+      "59:\n\t"
+      "lds r25, %[twdr]\n\t"
+      "st Z, r25\n\t"
+      "inc r24\n\t"
+      "sts %[i], r24\n\t"
+      "pop r25\n\t"
+      "pop r24\n\t"
+      "ldi r30, %[stop]\n\t"
+      "sts %[twcr], r30\n\t"
+      "ldi r30, %[idle]\n\t"
+      "sts %[status], r30\n\t"
+      "rjmp 99f\n\t"
+      "20:\n\t"  // SLA+W or data acked: the next byte, else a repeated START to read
+      "lds r31, %[i]\n\t"
+      "lds r30, %[ntx]\n\t"
+      "cp r31, r30\n\t"
+      "brsh 21f\n\t"
+      "push r24\n\t"
+      "mov r24, r31\n\t"
+      "inc r24\n\t"
+      "sts %[i], r24\n\t"
+      "lds r30, %[tx]\n\t"
+      "lds r24, %[tx]+1\n\t"
+      "add r30, r31\n\t"
+      "mov r31, r24\n\t"
+      "brcc 22f\n\t"
+      "subi r31, 0xFF\n\t"
+      "22:\n\t"
+      "ld r24, Z\n\t"
+      "sts %[twdr], r24\n\t"
+      "pop r24\n\t"
+      "ldi r30, %[go]\n\t"
+      "sts %[twcr], r30\n\t"
+      "rjmp 99f\n\t"
+      "21:\n\t"
+      "lds r30, %[nrx]\n\t"
+      "cpi r30, 0\n\t"
+      "brne 24f\n\t"
+      "rjmp 98b\n\t"  // nothing to read: STOP, in C (breq cannot reach)
+      "24:\n\t"
+      "ldi r30, 0\n\t"
+      "sts %[ntx], r30\n\t"
+      "sts %[i], r30\n\t"
+      "ldi r30, %[gosta]\n\t"
+      "sts %[twcr], r30\n\t"
+      "99:\n\t"
+      "pop r31\n\t"
+      "pop r30\n\t"
+      "out __SREG__, r30\n\t"
+      "pop r30\n\t"
+      "reti\n\t"
       :
       : [twsr] "n"(_SFR_MEM_ADDR(TWSR)), [twdr] "n"(_SFR_MEM_ADDR(TWDR)),
         [twcr] "n"(_SFR_MEM_ADDR(TWCR)), [i] "i"(&g_tw_i), [rx] "i"(&g_tw_rx), [nrx] "i"(&g_tw_nrx),
+        [tx] "i"(&g_tw_tx), [ntx] "i"(&g_tw_ntx), [addr] "i"(&g_tw_addr), [status] "i"(&g_tw_status),
         [go] "n"((1 << TWEN) | (1 << TWIE) | (1 << TWINT)),
-        [goack] "n"((1 << TWEN) | (1 << TWIE) | (1 << TWINT) | (1 << TWEA)));
+        [goack] "n"((1 << TWEN) | (1 << TWIE) | (1 << TWINT) | (1 << TWEA)),
+        [gosta] "n"((1 << TWEN) | (1 << TWIE) | (1 << TWINT) | (1 << TWSTA)),
+        [stop] "n"((1 << TWEN) | (1 << TWINT) | (1 << TWSTO)), [idle] "n"(fivebar::hal::I2C_IDLE));
 }
 
 extern "C" void fivebar_twi_slow() __attribute__((signal, used));
@@ -413,7 +644,7 @@ void fivebar_avr_init() {
   ENC_DDR &= ~ENC_MASK;
   ENC_PORT |= ENC_MASK;
   _delay_us(10);
-  g_enc_prev = (uint8_t)((ENC_PIN & ENC_MASK) >> ENC_SHIFT);
+  GPIOR1 = (uint8_t)(ENC_PIN & ENC_MASK);  // ENC_PREV of the encoder vector
   ENC_PCMSK |= ENC_MASK;
   PCIFR = (1 << ENC_PCIE);
   PCICR |= (1 << ENC_PCIE);
@@ -423,6 +654,7 @@ void fivebar_avr_init() {
   UBRR0 = (uint16_t)(F_CPU / (8UL * FIVEBAR_BAUD) - 1);
   UCSR0C = (1 << UCSZ01) | (1 << UCSZ00);
   UCSR0B = (1 << RXEN0) | (1 << TXEN0) | (1 << RXCIE0);
+  TX_TAIL = 0;  // (an I/O register: zero after any reset, and g_tx_head is in .bss)
 
   twi_init();
 
@@ -452,19 +684,24 @@ void fivebar_avr_idle() {
   // Sleep (SLEEP_MODE_IDLE, enabled in fivebar_avr_start) until there is work.  The test
   // runs with interrupts off and "sei; sleep" is atomic, so no wake-up is ever missed.
   // The simavr harness counts the cycles spent asleep as idle: the CPU load is the rest.
-  for (;;) {
-    cli();
-    if (WORK_TEST()) {
-      WORK_CLEAR();
-      sei();
-      return;
-    }
-    sei();
-    sleep_cpu();
-    // An interrupt that was already pending stops SLEEP at once; the NOP is the window in
-    // which it is taken (simavr only takes it there, not between SLEEP and the CLI).
-    __asm__ __volatile__("nop");
-  }
+  // ~80 interrupts per tick wake the CPU, each running this loop once: by hand, 7 cycles
+  // per wake-up (the C loop took 11).  An interrupt that was already pending stops SLEEP
+  // at once; the RJMP after it is the window in which it is taken (simavr takes it only
+  // after one more instruction, not between SLEEP and the CLI).
+  asm volatile(
+      "1:\n\t"
+      "cli\n\t"
+      "sbic %[gpior], 0\n\t"
+      "rjmp 2f\n\t"
+      "sei\n\t"
+      "sleep\n\t"
+      "rjmp 1b\n"
+      "2:\n\t"
+      "cbi %[gpior], 0\n\t"   // WORK_CLEAR()
+      "sei\n\t"
+      :
+      : [gpior] "I"(_SFR_IO_ADDR(GPIOR0))
+      : "memory");
 }
 
 // ---- the HAL interface ---------------------------------------------------------------
@@ -499,7 +736,11 @@ void motor_pwm(uint8_t joint, int16_t duty) {
   if (duty > 1024) duty = 1024;
   if (duty < -1024) duty = -1024;
   uint16_t mag = (uint16_t)(duty < 0 ? -duty : duty);
-  uint8_t ocr = (uint8_t)(((uint32_t)mag * 255u + 512u) >> 10);
+  // ocr = floor((255 mag + 512) / 1024) in 16 bits (no 32-bit multiply): with q = mag / 4,
+  // r = mag % 4 it is q + floor((255 r - 4 q + 512) / 1024), and that term is -1, 0 or 1.
+  uint16_t q = mag >> 2;
+  int16_t t = (int16_t)(255 * (mag & 3) + 512 - 4 * q);
+  uint8_t ocr = (uint8_t)(q + (t >= 1024 ? 1 : 0) - (t < 0 ? 1 : 0));
   // Forward (duty > 0): IN1 high, IN2 low.  Zero: both high, the TB6612FNG's short brake,
   // which is what the PID's model of "zero volts" is (motors off = STBY low = coast).
   if (joint == 0) {
@@ -577,6 +818,30 @@ void i2c_recover() {
   g_tw_status = I2C_IDLE;
 }
 
+// Copies k bytes, two per loop (5.5 cycles per byte against memcpy's 8): every telemetry
+// frame goes through here into the TX ring.
+inline void copy_bytes(uint8_t* dst, const uint8_t* src, uint8_t k) {
+  asm volatile(
+      "sbrs %[k], 0\n\t"
+      "rjmp 1f\n\t"
+      "ld __tmp_reg__, Z+\n\t"
+      "st X+, __tmp_reg__\n"
+      "1:\n\t"
+      "lsr %[k]\n\t"
+      "breq 3f\n"
+      "2:\n\t"
+      "ld __tmp_reg__, Z+\n\t"
+      "st X+, __tmp_reg__\n\t"
+      "ld __tmp_reg__, Z+\n\t"
+      "st X+, __tmp_reg__\n\t"
+      "dec %[k]\n\t"
+      "brne 2b\n"
+      "3:\n\t"
+      : [d] "+x"(dst), [s] "+z"(src), [k] "+r"(k)
+      :
+      : "memory");
+}
+
 int16_t serial_read() {
   uint8_t t = g_rx_tail;
   if (t == g_rx_head) return -1;
@@ -586,7 +851,20 @@ int16_t serial_read() {
 }
 
 uint16_t serial_tx_free() {
-  return (uint16_t)((g_tx_tail - g_tx_head - 1) & (TX_SIZE - 1));
+  return (uint16_t)((TX_TAIL - g_tx_head - 1) & (TX_SIZE - 1));
+}
+
+uint8_t* serial_reserve(uint16_t n) {
+  // The free stretch from head on that does not wrap: up to the tail (one slot kept
+  // empty) or up to the end of the buffer, whichever comes first.
+  const uint8_t h = g_tx_head, t = TX_TAIL;
+  const uint8_t run = t > h ? (uint8_t)(t - h - 1) : (uint8_t)(TX_SIZE - h - (t == 0 ? 1 : 0));
+  return n <= run ? const_cast<uint8_t*>(g_tx) + h : nullptr;
+}
+
+void serial_commit(uint16_t k) {
+  g_tx_head = (uint8_t)((g_tx_head + k) & (TX_SIZE - 1));
+  if (k) UCSR0B |= (1 << UDRIE0);
 }
 
 uint16_t serial_write(const uint8_t* data, uint16_t n) {
@@ -595,13 +873,14 @@ uint16_t serial_write(const uint8_t* data, uint16_t n) {
   // The slots from head on belong to us until head is published: plain copies, no volatile.
   uint8_t h = g_tx_head;
   uint8_t* ring = const_cast<uint8_t*>(g_tx);
-  uint16_t first = (uint16_t)(TX_SIZE - h);
-  if (first > n) first = n;
-  memcpy(ring + h, data, first);
-  memcpy(ring, data + first, n - first);
-  g_tx_head = (uint8_t)((h + n) & (TX_SIZE - 1));
-  if (n) UCSR0B |= (1 << UDRIE0);
-  return n;
+  uint8_t k = (uint8_t)n;  // <= TX_SIZE - 1
+  uint8_t first = (uint8_t)(TX_SIZE - h);
+  if (first > k) first = k;
+  copy_bytes(ring + h, data, first);
+  copy_bytes(ring, data + first, (uint8_t)(k - first));
+  g_tx_head = (uint8_t)((h + k) & (TX_SIZE - 1));
+  if (k) UCSR0B |= (1 << UDRIE0);
+  return k;
 }
 
 uint16_t nv_size() { return (uint16_t)(E2END + 1); }

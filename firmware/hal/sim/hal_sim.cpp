@@ -48,9 +48,22 @@ void begin_tick() {
     const int32_t raw = (int32_t)((uint32_t)s.plant->encoder_count(j) - (uint32_t)s.enc_offset[j]);
     s.enc_latched[j] = s.enc_cut[j] ? s.enc_frozen[j] : raw;
     if (!s.enc_cut[j]) s.enc_frozen[j] = raw;
+    if (s.enc_noise_rate[j] > 0.0) {
+      s.enc_noise_acc[j] += s.enc_noise_rate[j] * 1e-3;
+      const uint32_t n = (uint32_t)s.enc_noise_acc[j];
+      if (n) {
+        s.enc_noise_acc[j] -= n;
+        s.enc_errors[j] = (uint8_t)(s.enc_errors[j] + n);  // wraps like the AVR's uint8_t counter
+        s.enc_noise_events[j] += n;
+        s.enc_noise_rng = s.enc_noise_rng * 1664525u + 1013904223u;  // LCG: the jitter's sign
+        s.enc_latched[j] += (s.enc_noise_rng >> 31) ? 1 : -1;       // this tick only
+      }
+    }
   }
   if (s.nv_busy) --s.nv_busy;
-  if (s.i2c_pending) {
+  if (s.i2c_pending && s.i2c_stuck) {
+    ++s.i2c_hung_ticks;  // the slave holds SDA/SCL: the transfer neither ends nor fails
+  } else if (s.i2c_pending) {
     // The transfer started in the previous tick completes now (a 14-byte burst at
     // 400 kHz takes ~0.35 ms on the AVR, so one tick is the honest latency).
     s.i2c_pending = false;
@@ -71,6 +84,7 @@ void power_cycle() {
   for (int j = 0; j < 2; ++j) {
     s.enc_offset[j] = s.plant->encoder_count(j);  // counters restart at 0 where the links are
     s.enc_cut[j] = false;
+    s.enc_errors[j] = 0;  // a RAM counter on the AVR: a reset clears it
   }
   s.enabled = false;
   s.duty[0] = s.duty[1] = 0;
@@ -97,8 +111,12 @@ uint16_t cycles() {
   // Simulated counter: tick * 16000 plus the host CPU time spent in this tick in
   // 16 MHz units.  Stage timings in the simulator therefore measure the host's CPU,
   // not the AVR (simavr measures the AVR).
+  // In lockstep the time is virtual: a host descheduled or slowed by other load must not
+  // read as a tick overrun, so the in-tick part is held below the budget there.
   const int64_t dt = simhal::thread_cpu_ns() - sim().tick_start_ns;
-  return (uint16_t)((uint32_t)sim().tick * simhal::kCyclesPerTick + (uint32_t)(dt * 16 / 1000));
+  uint32_t in_tick = (uint32_t)(dt * 16 / 1000);
+  if (sim().virtual_time && in_tick >= simhal::kCyclesPerTick) in_tick = simhal::kCyclesPerTick - 1;
+  return (uint16_t)((uint32_t)sim().tick * simhal::kCyclesPerTick + in_tick);
 }
 
 uint32_t cycles_per_tick() { return simhal::kCyclesPerTick; }
@@ -138,6 +156,9 @@ bool i2c_start(uint8_t addr7, const uint8_t* tx, uint8_t ntx, uint8_t* rx, uint8
 uint8_t i2c_status() { return sim().i2c_state; }
 
 void i2c_recover() {
+  // Nine SCL pulses and a STOP free a slave stuck mid-byte; a slave that keeps holding the
+  // bus (inject i2c_stuck) hangs the next transfer again.
+  ++sim().i2c_recoveries;
   sim().i2c_pending = false;
   sim().i2c_state = I2C_IDLE;
 }
@@ -155,6 +176,10 @@ uint16_t serial_write(const uint8_t* data, uint16_t n) {
   s.tx_refused += (uint32_t)(n - k);
   return k;
 }
+
+// The simulator's TX is a ring of bytes with its own push: always the copying path.
+uint8_t* serial_reserve(uint16_t) { return nullptr; }
+void serial_commit(uint16_t) {}
 
 uint16_t serial_tx_free() {
   // Loopback: the core's output is discarded, so it always has room.

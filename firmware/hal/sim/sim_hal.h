@@ -48,19 +48,29 @@ struct Sim {
   int32_t enc_frozen[2] = {0, 0};
   int32_t enc_latched[2] = {0, 0};  // counts of this tick
   uint8_t enc_errors[2] = {0, 0};   // impossible quadrature transitions (hal::encoder_errors)
+  // inject encoder_noise J RATE: RATE impossible transitions per second on joint J, and on
+  // each tick that has one a +-1 count of jitter (a single-line glitch caught at the latch)
+  double enc_noise_rate[2] = {0.0, 0.0};
+  double enc_noise_acc[2] = {0.0, 0.0};
+  uint32_t enc_noise_rng = 12345u;
+  uint32_t enc_noise_events[2] = {0, 0};  // impossible transitions injected so far
   bool estop = false;
   // I2C
   bool imu_absent = false;
+  bool i2c_stuck = false;           // inject i2c_stuck: the slave holds the bus, transfers never finish
   uint8_t i2c_state = 0;           // hal::I2cStatus
   bool i2c_pending = false;
   uint8_t i2c_addr = 0, i2c_ntx = 0, i2c_nrx = 0;
   uint8_t i2c_tx[32];
   uint8_t* i2c_rx = nullptr;
   uint32_t i2c_transactions = 0, i2c_nacks = 0;
+  uint32_t i2c_hung_ticks = 0;      // ticks a started transfer waited on a held bus
+  uint32_t i2c_recoveries = 0;      // i2c_recover() calls
   // serial
   Ring rx, tx;
   uint32_t rx_dropped = 0;          // bytes lost to a full RX ring
   uint32_t tx_refused = 0;          // bytes serial_write could not accept
+  bool virtual_time = false;        // lockstep: a tick never outlasts its budget (see cycles())
   bool loopback = false;            // HAL diagnostic: pty RX is echoed to TX, the core sees nothing
   // EEPROM
   uint8_t nv[kNvSize];

@@ -337,10 +337,12 @@ void print_stats() {
   const simhal::Sim& s = simhal::sim();
   const double wall_s = (double)(simhal::host_ns() - R.start_ns) * 1e-9;
   printf("stats tick=%u wall_s=%.6f rx_bytes=%llu tx_bytes=%llu rx_dropped=%u tx_refused=%u overruns=%llu "
-         "resyncs=%llu i2c_transactions=%u i2c_nacks=%u nv_writes=%u watchdog_kicks=%u watchdog_resets=%u\n",
+         "resyncs=%llu i2c_transactions=%u i2c_nacks=%u nv_writes=%u watchdog_kicks=%u watchdog_resets=%u "
+         "i2c_hung_ticks=%u i2c_recoveries=%u enc_noise0=%u enc_noise1=%u enc_errors0=%u enc_errors1=%u\n",
          s.tick, wall_s, (unsigned long long)R.rx_bytes, (unsigned long long)R.tx_bytes, s.rx_dropped,
          s.tx_refused, (unsigned long long)R.overruns, (unsigned long long)R.resyncs, s.i2c_transactions,
-         s.i2c_nacks, s.nv_writes, s.watchdog_kicks, R.watchdog_resets);
+         s.i2c_nacks, s.nv_writes, s.watchdog_kicks, R.watchdog_resets, s.i2c_hung_ticks, s.i2c_recoveries,
+         s.enc_noise_events[0], s.enc_noise_events[1], (unsigned)s.enc_errors[0], (unsigned)s.enc_errors[1]);
 }
 
 // One stdin command; returns false on quit.
@@ -400,6 +402,20 @@ bool handle_command(char* line) {
     } else if (!strcmp(a1, "imu_stuck")) {
       R.mpu->set_stuck(!h1 || v1 != 0);
       printf("ok\n");
+    } else if (!strcmp(a1, "i2c_stuck")) {
+      s.i2c_stuck = (!h1 || v1 != 0) && strcmp(a2, "off") != 0;  // 1/on (default) or 0/off
+      printf("ok\n");
+    } else if (!strcmp(a1, "encoder_noise")) {
+      // inject encoder_noise J RATE_PER_S (0 = off)
+      char* end = nullptr;
+      const double rate = n >= 4 ? strtod(a3, &end) : -1.0;
+      if (!h1 || v1 < 0 || v1 > 1 || n < 4 || *end || !(rate >= 0.0) || rate > 1e6) {
+        printf("err usage: inject encoder_noise J RATE_PER_S (J = 0 or 1, 0 <= RATE <= 1e6)\n");
+      } else {
+        s.enc_noise_rate[v1] = rate;
+        s.enc_noise_acc[v1] = 0.0;
+        printf("ok\n");
+      }
     } else if (!strcmp(a1, "encoder_cut") || !strcmp(a1, "stall")) {
       // inject encoder_cut J [0|1], inject stall J [0|1]
       if (!h1 || v1 < 0 || v1 > 1) {
@@ -415,7 +431,7 @@ bool handle_command(char* line) {
       fivebar::fw_init();
       printf("ok\n");
     } else {
-      printf("err unknown injection %s (estop, imu_absent, imu_stuck, encoder_cut, stall, power_cycle)\n", a1);
+      printf("err unknown injection %s (estop, imu_absent, imu_stuck, i2c_stuck, encoder_cut, encoder_noise, stall, power_cycle)\n", a1);
     }
   } else if (!strcmp(cmd, "nv")) {
     // nv ADDR [VALUE]: peek or poke the simulated EEPROM (tests, inspection).
@@ -494,6 +510,7 @@ int main(int argc, char** argv) {
   plant_obj.reset(kZeroTheta1Deg * kDeg, kZeroTheta2Deg * kDeg);
   simhal::init(&plant_obj, &mpu_obj);
   simhal::sim().loopback = R.opt.loopback;
+  simhal::sim().virtual_time = R.opt.lockstep;
   R.rate_bytes = (double)R.opt.baud / 10.0 / 1000.0;  // 8N1: 10 bits per byte
   load_eeprom();
   if (R.opt.truth) {

@@ -13,7 +13,8 @@ Examples:
   fivebar-host analyze logs/demo.mcap --json                # cycles, rms_joint_error_deg, ...
   fivebar-host analyze logs/demo.mcap --report --out build/report
 With --json: cycles, rms_joint_error_deg (per joint), path_rms_mm, zeta_rms_error_deg (per cycle),
-friction_lag_s (per cycle), per_cycle details and the IMU's gyro bias.
+friction_lag_s (per cycle), per_cycle details and the IMU's gyro bias and health (imu.frozen,
+imu.frozen_runs: runs of bit-identical samples; imu.gaps: samples missing).
 """
 
 REPORT_EPILOG = """\
@@ -42,6 +43,14 @@ def _human(s: dict[str, Any]) -> str:
         lines.append(f"  WARNING: IMU not reliable ({s['imu']['gyro_saturated_samples']} gyro samples "
                      f"saturated, {s['imu']['accel_off_1g_samples']} off 1 g by > 0.1 g): "
                      f"zeta_y cannot be trusted")
+    imu = s["imu"]
+    if imu.get("frozen"):
+        lines.append(f"  WARNING: IMU data frozen: {imu['frozen_runs']} run(s) of >= {imu['frozen_min_samples']} "
+                     f"bit-identical samples ({imu['frozen_samples']} samples, longest "
+                     f"{imu['longest_frozen_samples']}, first at tick {imu['first_frozen_tick']})")
+    if imu.get("gaps"):
+        lines.append(f"  IMU gaps: {imu['gaps']} ({imu['gap_ticks']} ticks without a sample, longest "
+                     f"{imu['longest_gap_ticks']})")
     b = s["imu"]["gyro_bias_dps"]
     lines.append(f"  gyro bias {b[0]:.3f}, {b[1]:.3f}, {b[2]:.3f} deg/s ({s['imu']['bias_handling']})")
     return "\n".join(lines)

@@ -52,7 +52,8 @@ class TelemetryLog:
         a = {"tick": np.zeros(cap, np.int64), "state": np.zeros(cap, np.int8),
              "sp_q16": np.zeros((cap, 2), np.int64), "pos_counts": np.zeros((cap, 2), np.int64),
              "pwm": np.zeros((cap, 2), np.int16), "accel": np.zeros((cap, 3), np.int16),
-             "gyro": np.zeros((cap, 3), np.int16), "fault": np.zeros(cap, np.int32),
+             "gyro": np.zeros((cap, 3), np.int16), "imu_tick": np.zeros(cap, np.int64),
+             "fault": np.zeros(cap, np.int32),
              "host_ns": np.zeros(cap, np.int64)}
         if old is not None:
             for k in a:
@@ -71,6 +72,7 @@ class TelemetryLog:
         a["pwm"][i] = t.pwm
         a["accel"][i] = t.accel
         a["gyro"][i] = t.gyro
+        a["imu_tick"][i] = t.imu_tick
         a["fault"][i] = t.fault
         a["host_ns"][i] = host_ns
         self.n = i + 1
@@ -140,6 +142,7 @@ class SessionResult:
     log_path: str | None = None
     recorder: dict[str, Any] | None = None
     setpoint_mismatch_ticks: int | None = None
+    imu: dict[str, Any] | None = None     # analysis.imu_health of the session's samples
     telemetry: TelemetryLog | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
@@ -380,10 +383,17 @@ def run_session(device: Device, *, fixed: Any, config: DeviceConfig, cycles: int
         n = min(pred.shape[0], run_idx.size)
         mismatch = int(np.count_nonzero(np.any(pred[:n] != log["sp_q16"][run_idx[:n]], axis=1))) \
             + abs(pred.shape[0] - run_idx.size)
+    imu = None
+    if log.n:
+        from ..analysis import imu_health
+        # one row per distinct sample: the tick it belongs to (imu_tick is its low 16 bits)
+        s_tick = log["tick"] - ((log["tick"] - log["imu_tick"]) & 0xFFFF)
+        new = np.concatenate([[True], np.diff(s_tick) != 0])
+        imu = imu_health(s_tick[new], log["accel"][new], log["gyro"][new])
     return SessionResult(
         cycles=int(cycles), ticks_run=int(run_idx.size), final_state=state_name(log["state"][-1]) if log.n else "?",
         faults=names, tracking=tracking, link={**device.link_counters(),
                                               "rx_bad_frames": device.decoder.bad_frames - bad0,
                                               **{"device_" + k: v for k, v in device_counters.items()}},
         device=device.info.to_dict() if device.info else {}, setpoint_mismatch_ticks=mismatch,
-        telemetry=log)
+        imu=imu, telemetry=log)

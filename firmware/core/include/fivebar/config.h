@@ -28,9 +28,11 @@ constexpr uint32_t kFirmwareVersion = 0x00010000u;  // 0xMMmmpppp: 1.0.0
 
 // Fixed supervisor parameters (not in Configure; documented in README.md).
 constexpr uint16_t kPwmSaturationTicks = 250;   // at the limit this long -> PWM_SATURATION
-constexpr int16_t kEncoderFaultDuty = 400;      // |duty| above this ...
-constexpr uint16_t kEncoderFaultTicks = 150;    // ... this long with no count change -> ENCODER
+constexpr int16_t kEncoderFaultDuty = 400;      // |duty| above this with no count change: the stall checks run
+constexpr uint8_t kEncoderFaultTicks = 150;     // ... this long without a count and a large error -> ENCODER
 constexpr int32_t kEncoderMaxStep = 64;         // counts in one tick: implausible (noise, bad wire)
+constexpr uint8_t kEncoderNoiseErrors = 4;      // impossible transitions within 50..100 ticks -> ENCODER
+constexpr uint8_t kEncoderNoiseHalfWindow = 50; // ticks: the noise window's reference moves on this often
 constexpr uint8_t kStopShift = 5;               // controlled stop: v -= v/32 per tick (32 ms)
 constexpr uint16_t kDefaultHeartbeatMs = 500;
 

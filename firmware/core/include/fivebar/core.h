@@ -53,7 +53,9 @@ struct Core {
   int16_t duty[kJoints];     // this tick's PWM (after the motor sign)
   int32_t offset[kJoints];   // set by Zero
   volatile bool zeroed;
-  volatile uint8_t busy;     // re-entry guard of fw_tick (grbl style)
+  int32_t raw[kJoints];          // encoder counts latched at the tick's start
+  volatile uint8_t step_running; // re-entry guard of the tick's computation (grbl style)
+  volatile uint8_t drive;        // the next tick writes `duty` to the motors first
   volatile uint8_t overrun_pending;
   uint16_t overrun_cycles;
   volatile uint16_t overruns;
@@ -67,9 +69,8 @@ struct Core {
   uint16_t last_flags;
   // The tick's scratch, kept static: on the AVR a stack frame above 63 bytes makes every
   // access to it a pointer adjustment (measured: most of the tick's glue time).
-  Setpoint sp;
+  PidInput pin[kJoints];  // written in place: setpoint by the player, counts by stage 1
   SupervisorInput sin;
-  PidInput pin;
   uint16_t stage_end[STG_COUNT];
 
   // --- mailbox (poll -> tick) ---

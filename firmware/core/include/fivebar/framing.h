@@ -2,7 +2,8 @@
 //
 // CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0, check value
 // 0x29B1 on "123456789") over id, seq and payload.  See protocol/README.md.
-// Portable C++14, no STL, no heap; the CRC table lives in PROGMEM on AVR.
+// Portable C++14, no STL, no heap, no CRC table; on the AVR, frame_encode and the CRC step
+// are hand-written (framing.cpp; tests/test_avr_framing.py checks them byte for byte).
 #ifndef FIVEBAR_FRAMING_H
 #define FIVEBAR_FRAMING_H
 

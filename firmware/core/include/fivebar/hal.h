@@ -44,6 +44,11 @@ void i2c_recover();
 int16_t serial_read();                                 // next byte, or -1 when none
 uint16_t serial_write(const uint8_t* data, uint16_t n); // bytes accepted; never blocks
 uint16_t serial_tx_free();
+// Zero-copy transmit: a contiguous free stretch of at least n bytes at the TX buffer's
+// head, or null (too little room, or the stretch would wrap); serial_commit(k) then queues
+// the k <= n bytes written there.  A HAL may always return null (serial_write then).
+uint8_t* serial_reserve(uint16_t n);
+void serial_commit(uint16_t k);
 
 // ---- non-volatile storage (EEPROM) --------------------------------------
 uint16_t nv_size();

@@ -144,10 +144,12 @@ class Pid {
   // output was beyond the limit.
   FIVEBAR_NOINLINE int16_t update(const Config& c, uint8_t joint, const PidInput& in, bool& saturated);
   int32_t integral_q16() const { return i_q16_; }
+  int16_t velocity_q12() const { return v_q12_; }
 
  private:
-  int32_t i_q16_;  // integral term, Q16 duty
+  // The AVR path of update() walks these with one pointer: v_q12_ first, then i_q16_.
   int16_t v_q12_;  // filtered measured velocity, Q12 counts/tick
+  int32_t i_q16_;  // integral term, Q16 duty
 };
 
 }  // namespace fivebar

@@ -13,15 +13,20 @@
 
 namespace fivebar {
 
-// Encoder check (with kEncoderFaultDuty/kEncoderFaultTicks of config.h): while |duty| is
-// above kEncoderFaultDuty and the count does not change, the joint is blind or stalled when
-// (a) the setpoint has travelled more than kEncoderFaultTravel counts since that stretch
-// began (the window scales with the commanded speed: 1 count per tick trips in 5 ticks,
-// a slow approach to a via point never does while the joint follows), or (b) for more than
-// kEncoderFaultTicks ticks with |following error| above kEncoderHoldError counts (a stall
-// while holding).  A joint creeping against the finger load keeps its error small and its
-// count changing, so neither trips (issue 3's false ENCODER faults).
-constexpr int16_t kEncoderFaultTravel = 4;   // counts (0.9 deg) of setpoint travel without a count
+// Stall / blind-encoder checks (constants in config.h and here).  The count is the only
+// motion sensor, so a jammed joint and a cut encoder wire look the same: high duty, no
+// count.  Per joint the supervisor keeps the setpoint (Q8 counts) of the tick of the last
+// count change.  Without a count change since then, while |duty| > kEncoderFaultDuty:
+// (a) STALL: the setpoint has moved kEncoderStallTravel counts or more away from there in
+//     the direction the PID pushes, and the rounded error is kEncoderStallTravel counts or
+//     more on that side.  A joint that follows crosses a count boundary about once per
+//     count of travel; this PID's stick-slip stretches that past 2 counts on healthy runs
+//     (2 counts tripped bench/bench_tracking.py at 2.3 and 2.6 counts of error; docs/safety.md
+//     H-STALL), so 3, and both conditions are needed.  Latches FOLLOWING_ERROR
+//     (value: the error) and ENCODER (the count may be what failed: the zero is dropped).
+// (b) HOLD: more than kEncoderFaultTicks ticks since the last count and |following error|
+//     above kEncoderHoldError counts (a stall while holding): ENCODER, value the duty.
+constexpr int16_t kEncoderStallTravel = 3;   // counts (0.66 deg) of setpoint travel without a count
 constexpr int32_t kEncoderHoldError = 8;     // counts (1.8 deg) of following error while holding
 
 // What the tick measured, for the checks.
@@ -66,16 +71,32 @@ class Supervisor {
   FIVEBAR_NOINLINE void check(const Config& c, const SupervisorInput& in);
 
  private:
-  template <uint8_t J> int32_t filter_speed(int32_t target);
   template <uint8_t J> void check_joint(const Config& c, const SupervisorInput& in);
-  FIVEBAR_NOINLINE void trip_joint(const Config& c, const SupervisorInput& in, uint8_t j, uint8_t bad);
+#if defined(__AVR__) && defined(__AVR_HAVE_MUL__)
+  struct Joint;
+  FIVEBAR_NOINLINE static uint8_t joint_flags(const uint8_t* zp, const uint8_t* yp, Joint* jp, int16_t duty,
+                                              uint8_t j, bool sat);  // asm
+#else
+  template <uint8_t J> uint8_t joint_flags(const Config& c, const SupervisorInput& in);
+#endif
+  FIVEBAR_NOINLINE void joint_rare(const Config& c, const SupervisorInput& in, uint8_t j, uint8_t f);
+  FIVEBAR_NOINLINE void filter_big(const SupervisorInput& in, uint8_t j);
   FIVEBAR_NOINLINE void trip_limits(const Config& c, const SupervisorInput& in, uint8_t j);
+  template <uint8_t J> void check_noise(uint8_t refresh);
+  void sync_noise();
   uint32_t faults_;
   int32_t fault_value_;
-  int32_t vel_filt_[kJoints];     // counts/s, first-order filter of the count deltas
-  uint16_t sat_ticks_[kJoints];   // consecutive ticks at the PWM limit
-  uint16_t stall_ticks_[kJoints]; // consecutive ticks with high duty and no count change
-  uint16_t sp_ref_[kJoints];      // low word of the rounded setpoint at the stretch's first tick
+  // Per joint, laid out for the AVR fast path's sequential X accesses (supervisor.cpp).
+  struct Joint {
+    uint8_t still;   // ticks since the last count change (0 = no reference yet; saturates at 255)
+    int32_t vel;     // counts/s, first-order filter of the count deltas
+    int16_t sp_ref;  // setpoint (Q8 counts, low 16 bits) at the last count change
+    uint16_t sat;    // consecutive ticks at the PWM limit
+  };
+  Joint js_[kJoints];
+  uint8_t err_old_[kJoints];      // hal::encoder_errors 50..100 ticks ago
+  uint8_t err_new_[kJoints];      // ... and 0..50 ticks ago
+  uint8_t noise_left_;            // ticks until the noise references move on
   uint16_t hb_left_;              // ticks until the heartbeat times out
   uint8_t fault_joint_;
   volatile uint8_t state_;

@@ -8,6 +8,7 @@
 #include "fivebar/codes.h"
 #include "fivebar/config.h"
 #include "fivebar/fixed.h"
+#include "fivebar/pid.h"  // PidInput: the player writes its setpoint fields in place
 
 namespace fivebar {
 
@@ -83,12 +84,6 @@ struct JointPlayback {
   int32_t g[3];   // Q20 duty: g, g1, g2
 };
 
-struct Setpoint {
-  int32_t sp_q16[kJoints];   // counts, Q16
-  int64_t vel_q48[kJoints];  // d[1] of this tick, Q48 counts/tick (0 while holding)
-  int32_t g_q20[kJoints];    // gravity feed-forward, Q20 duty
-};
-
 class Player {
  public:
   enum Mode : uint8_t { IDLE = 0, PRIMED, PLAYING, STOPPING, HOLDING };
@@ -101,9 +96,10 @@ class Player {
   void hold_counts(const int32_t pos[kJoints]);
   // Controlled stop: keeps the position moving while the velocity decays to zero.
   void stop();
-  // One tick: writes this tick's setpoint, then advances the state.  Returns an
-  // event: 0 none, 1 a cycle finished, 2 the last cycle finished (now HOLDING).
-  uint8_t step(const TrajStore& t, Setpoint& out);
+  // One tick: writes this tick's setpoint into the PID inputs of both joints (sp_q16;
+  // vel_q48 = d[1], 0 unless moving; g_q20), then advances the state.  Returns an event:
+  // 0 none, 1 a cycle finished, 2 the last cycle finished (now HOLDING).
+  uint8_t step(const TrajStore& t, PidInput out[kJoints]);
 
   Mode mode() const { return static_cast<Mode>(mode_); }
   uint16_t cycle() const { return cycle_; }
@@ -111,7 +107,12 @@ class Player {
 
  private:
   void load(const TrajStore& t, uint8_t s);
-  FIVEBAR_NOINLINE void advance();  // both joints, one tick
+#if defined(__AVR__)
+  // Both joints, one tick, writing the values it starts from (the setpoint) into out[].
+  FIVEBAR_NOINLINE void advance_out(PidInput out[kJoints]);
+#else
+  void advance();  // both joints, one tick
+#endif
   FIVEBAR_NOINLINE uint8_t next_segment(const TrajStore& t);  // at a segment's end: step()'s event
   FIVEBAR_NOINLINE void stop_step();  // one tick of the controlled stop
   JointPlayback j_[kJoints];
