@@ -925,8 +925,8 @@ def test_encoder_noise_reaches_the_encoder_error_counter(tmp_path, fixed, traj, 
 @pytest.mark.parametrize("board", BOARDS)
 def test_encoder_noise_latches_an_encoder_fault_within_50_ms(tmp_path, fixed, traj, board):
     """Contract of the supervisor's encoder-noise rule: >= 100 impossible transitions/s on one joint
-    latch ENCODER naming that joint within 50 ms, motors off in the fault tick.  (Fails until the
-    supervisor counts hal::encoder_errors.)"""
+    latch ENCODER naming that joint within 50 ms, motors off in the fault tick (the supervisor
+    counts hal::encoder_errors)."""
     r = scenario_encoder_noise(tmp_path, fixed, traj, rate_per_s=100.0, joint=0, board=board)
     assert r["state"] == "FAULT" and "ENCODER" in r["fault"] and r["fault_joint"] == 0, r
     assert r["reaction_ms"] is not None and 0 <= r["reaction_ms"] <= 50, r
