@@ -111,11 +111,12 @@ uint16_t cycles() {
   // Simulated counter: tick * 16000 plus the host CPU time spent in this tick in
   // 16 MHz units.  Stage timings in the simulator therefore measure the host's CPU,
   // not the AVR (simavr measures the AVR).
-  // In lockstep the time is virtual: a host descheduled or slowed by other load must not
-  // read as a tick overrun, so the in-tick part is held below the budget there.
+  // The host's CPU time says nothing about the AVR's budget (simavr measures that), and the
+  // thread clock can jump by a whole scheduler tick on a loaded VM: the in-tick part is held
+  // below the budget, so the simulated device never sees an overrun made by the host.
   const int64_t dt = simhal::thread_cpu_ns() - sim().tick_start_ns;
   uint32_t in_tick = (uint32_t)(dt * 16 / 1000);
-  if (sim().virtual_time && in_tick >= simhal::kCyclesPerTick) in_tick = simhal::kCyclesPerTick - 1;
+  if (in_tick >= simhal::kCyclesPerTick) in_tick = simhal::kCyclesPerTick - 1;
   return (uint16_t)((uint32_t)sim().tick * simhal::kCyclesPerTick + in_tick);
 }
 

@@ -70,7 +70,6 @@ struct Sim {
   Ring rx, tx;
   uint32_t rx_dropped = 0;          // bytes lost to a full RX ring
   uint32_t tx_refused = 0;          // bytes serial_write could not accept
-  bool virtual_time = false;        // lockstep: a tick never outlasts its budget (see cycles())
   bool loopback = false;            // HAL diagnostic: pty RX is echoed to TX, the core sees nothing
   // EEPROM
   uint8_t nv[kNvSize];

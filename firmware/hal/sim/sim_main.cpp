@@ -510,7 +510,6 @@ int main(int argc, char** argv) {
   plant_obj.reset(kZeroTheta1Deg * kDeg, kZeroTheta2Deg * kDeg);
   simhal::init(&plant_obj, &mpu_obj);
   simhal::sim().loopback = R.opt.loopback;
-  simhal::sim().virtual_time = R.opt.lockstep;
   R.rate_bytes = (double)R.opt.baud / 10.0 / 1000.0;  // 8N1: 10 bits per byte
   load_eeprom();
   if (R.opt.truth) {
