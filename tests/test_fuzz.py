@@ -47,6 +47,20 @@ def _run_seed(target: str, seed: str, **env: str) -> subprocess.CompletedProcess
                           timeout=120, env=_env(**env))
 
 
+REGRESSIONS = ROOT / "fuzz" / "regressions"
+
+
+@pytest.mark.parametrize("path", sorted(REGRESSIONS.glob("*/*")), ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_past_findings_stay_fixed(built, path):
+    """Inputs that once made a sanitizer fire (fuzz/regressions/<target>/): each runs clean.
+    at_start_pos_int32_min: Arm with the count at INT32_MIN made at_start() overflow int32
+    (found by the 1 M-execution run of bench/bench_fuzz.py on 2026-12-16)."""
+    proc = subprocess.run([str(OUT / path.parent.name), str(path)], capture_output=True, text=True, timeout=120,
+                          env=_env(UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1"))
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0 and "runtime error" not in log and "ERROR:" not in log, log[-3000:]
+
+
 @pytest.mark.parametrize("target", ["fuzz_decoder", "fuzz_commands"])
 def test_bounded_fuzz_run_finds_nothing(built, target, tmp_path, record_property):
     env = _env(FIVEBAR_FUZZ_WORK=str(tmp_path / "work"), FIVEBAR_FUZZ_ARTIFACTS=str(tmp_path / "artifacts"))

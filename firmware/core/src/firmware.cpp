@@ -29,7 +29,8 @@ inline bool at_start(const Core& c, uint8_t* joint) {
   for (uint8_t j = 0; j < kJoints; ++j) {
     const int32_t d0 = ld_i32(seg0 + 2 + j * 36);  // D_0 of joint j, Q16 counts
     const int32_t start = hi16(static_cast<int32_t>(static_cast<uint32_t>(d0) + 0x8000u));
-    if (abs32(c.pos[j] - start) > c.cfg.start_tolerance) { *joint = j; return false; }
+    // (counts wrap: pos can be anywhere, so the difference is taken mod 2^32, as elsewhere)
+    if (abs32(wrap_add32(c.pos[j], wrap_neg32(start))) > c.cfg.start_tolerance) { *joint = j; return false; }
   }
   return true;
 }
