@@ -66,6 +66,12 @@ def test_killed_recorder_loses_at_most_the_last_second(tmp_path):
     script.write_text(_KILLED_RECORDER)
     proc = subprocess.Popen([sys.executable, str(script), str(log), str(prog), str(HERE)])
     try:
+        # 3.6 s of recording, counted from its first progress line: on a loaded machine the
+        # child's start-up (imports) alone has taken seconds, and a kill before the first
+        # write would test nothing.
+        deadline = time.monotonic() + 60.0
+        while not (prog.exists() and prog.read_text().strip()) and time.monotonic() < deadline:
+            time.sleep(0.05)
         time.sleep(3.6)
     finally:
         proc.send_signal(signal.SIGKILL)     # no finish(), no close(): what a crash leaves
