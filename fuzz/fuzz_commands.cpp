@@ -204,6 +204,8 @@ void macro(Cursor& c) {
         m.enc_sign[j] = (v & 64) && (c.u8() & 1) ? -1 : 1;
         m.motor_sign[j] = 1;
         m.zero_offset[j] = v & 128 ? static_cast<int16_t>(c.u16()) : 0;
+        m.stall_travel[j] = v & 128 ? c.u8() : 3;  // 0 and 128..255 are refused
+        m.hold_error[j] = v & 128 ? c.u8() : 8;
       }
       m.counts_per_rev_milli = 1632672;
       m.heartbeat_timeout_ms = static_cast<uint16_t>(c.u8() & 1 ? 1 + c.u16() % 2000 : 100);

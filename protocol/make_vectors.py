@@ -75,14 +75,15 @@ def main() -> None:
                pwm_limit=[900, 1024], soft_min=[-2000, -2147483648], soft_max=[2000, 2147483647],
                vel_limit=[6000, 65535], ferr_limit=[200, 150], enc_sign=[1, -1], motor_sign=[-1, 1],
                zero_offset=[0, -123], counts_per_rev_milli=1632672, heartbeat_timeout_ms=500,
-               start_tolerance=20, gravity_ff=1)
+               start_tolerance=20, gravity_ff=1, stall_travel=[3, 127], hold_error=[8, 255])
     cfg_payload = (struct.pack("<2h2h2H2H", *cfg["kp"], *cfg["ki"], *cfg["kd"], *cfg["kff"])
                    + struct.pack("<2i2h2i2i", *cfg["i_limit"], *cfg["pwm_limit"], *cfg["soft_min"],
                                  *cfg["soft_max"])
                    + struct.pack("<2H2H2b2b2i", *cfg["vel_limit"], *cfg["ferr_limit"], *cfg["enc_sign"],
                                  *cfg["motor_sign"], *cfg["zero_offset"])
                    + struct.pack("<IHHB", cfg["counts_per_rev_milli"], cfg["heartbeat_timeout_ms"],
-                                 cfg["start_tolerance"], cfg["gravity_ff"]))
+                                 cfg["start_tolerance"], cfg["gravity_ff"])
+                   + struct.pack("<2B2B", *cfg["stall_travel"], *cfg["hold_error"]))
     ident_reply = dict(fw_version=0x00010002, schema_hash=h, board=0, tick_hz=1000, max_segments=16,
                        max_payload=96, baud=1000000, reset_cause=1)
     chunk_data = bytes([0, 0, 1, 0, 0, 0, 0xFF, 0]) + bytes(40)

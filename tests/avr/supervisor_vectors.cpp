@@ -72,6 +72,9 @@ void random_config(Config& c) {
     c.ferr_limit[j] = static_cast<uint16_t>((rnd() & 3) ? rnd_range(1, 60) : rnd_range(1, 5000));
     c.soft_min[j] = rnd_range(-30000, 1000);  // setpoints are Q16 counts: |counts| < 2^15
     c.soft_max[j] = c.soft_min[j] + rnd_range(1, 30000);
+    // the stall / hold thresholds over their whole Configure range (config.cpp), often small
+    c.stall_travel[j] = static_cast<uint8_t>((rnd() & 1) ? rnd_range(1, 6) : rnd_range(1, 127));
+    c.hold_error[j] = static_cast<uint8_t>((rnd() & 1) ? rnd_range(1, 12) : rnd_range(1, 255));
   }
 }
 
@@ -130,7 +133,8 @@ int main() {
           pos[j] = c.soft_min[j] / 2 + c.soft_max[j] / 2;
         in.pos[j] = pos[j];
         // The setpoint: near the count (inside and just outside ferr_limit), now and then wild;
-        // calm: well inside; stuck: 9..12 counts ahead in the duty's direction, when the limit allows.
+        // calm: well inside; stuck: 1..4 counts past hold_error ahead in the duty's direction,
+        // when the limit allows.
         const int32_t lim = static_cast<int32_t>(c.ferr_limit[j]);
         int32_t off;
         if (noisy) {
@@ -139,11 +143,22 @@ int main() {
         } else if (phase == CALM) {
           off = rnd_range(-lim * 128, lim * 128) * 256;
         } else {
-          off = rnd_range(lim > 12 ? 9 * 256 : 0, lim > 12 ? 12 * 256 : lim * 128) * 256;
+          const int32_t h = c.hold_error[j];
+          off = rnd_range(lim > h + 4 ? (h + 1) * 256 : 0, lim > h + 4 ? (h + 4) * 256 : lim * 128) * 256;
         }
         const bool push_down = phase == STUCK && (j ^ (phase_left & 1));
         if (push_down) off = -off;
         in.sp_q16[j] = static_cast<int32_t>((static_cast<uint32_t>(pos[j]) << 16) + static_cast<uint32_t>(off));
+        if (phase == STUCK && (rnd() & 3) == 0) {
+          // exactly stall_travel counts (Q8) from the stall reference, or one Q8 step short: the
+          // stall rule's edges (the asm's compare against T * 256 on either side)
+          const int32_t t8 = static_cast<int32_t>(c.stall_travel[j]) * 256 - static_cast<int32_t>(rnd() & 1);
+          const uint16_t r16 = static_cast<uint16_t>(static_cast<uint16_t>(s.stall_ref(j)) +
+                                                     static_cast<uint16_t>(push_down ? -t8 : t8));
+          const int32_t base = pos[j] * 256;  // |pos| < 2^15: the Q8 count fits
+          const int32_t v = base + static_cast<int16_t>(static_cast<uint16_t>(r16 - static_cast<uint16_t>(base)));
+          in.sp_q16[j] = static_cast<int32_t>(static_cast<uint32_t>(v) * 256u + (rnd() & 255));
+        }
         if (phase == STUCK) {
           in.duty[j] = static_cast<int16_t>(push_down ? -rnd_range(401, 700) : rnd_range(401, 700));
         } else if (phase == CALM) {

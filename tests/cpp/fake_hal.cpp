@@ -138,6 +138,8 @@ proto::Configure test_config() {
     c.enc_sign[j] = 1;
     c.motor_sign[j] = 1;
     c.zero_offset[j] = 0;
+    c.stall_travel[j] = 3;  // the firmware's defaults (supervisor.h), the 34:1 gearmotor's
+    c.hold_error[j] = 8;
   }
   c.counts_per_rev_milli = 1632672;
   c.heartbeat_timeout_ms = 200;

@@ -70,6 +70,24 @@ void test_naks() {
   c.enc_sign[0] = 0;
   a = fake::command(c, fake::next_seq());
   CHECK(a.result == 4 && a.detail == 10, "bad enc_sign: result %u detail %u", a.result, a.detail);
+  // The stall thresholds (schema fields 17, 18): stall_travel 1..127, hold_error 1..255.
+  const uint8_t bad_travel[3] = {0, 128, 255};
+  for (uint8_t v : bad_travel) {
+    c = fake::test_config();
+    c.stall_travel[1] = v;
+    a = fake::command(c, fake::next_seq());
+    CHECK(a.result == 4 && a.detail == 17, "stall_travel %u: result %u detail %u", v, a.result, a.detail);
+  }
+  c = fake::test_config();
+  c.hold_error[0] = 0;
+  a = fake::command(c, fake::next_seq());
+  CHECK(a.result == 4 && a.detail == 18, "hold_error 0: result %u detail %u", a.result, a.detail);
+  c = fake::test_config();
+  c.stall_travel[0] = 127; c.stall_travel[1] = 1; c.hold_error[0] = 255; c.hold_error[1] = 1;
+  a = fake::command(c, fake::next_seq());
+  CHECK(a.result == 0, "stall_travel 127/1, hold_error 255/1 refused: result %u detail %u", a.result, a.detail);
+  CHECK(g_core.cfg.stall_travel[0] == 127 && g_core.cfg.hold_error[0] == 255 && g_core.cfg.hold_error[1] == 1,
+        "Configure's thresholds not taken: %u %u", g_core.cfg.stall_travel[0], g_core.cfg.hold_error[0]);
   // GetStatus: the Status frame comes before the Ack.
   fake::drain(0, 0);
   fake::send_raw(0x0E, 42, 0, 0);

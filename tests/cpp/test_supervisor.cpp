@@ -509,6 +509,50 @@ void test_stall_edges() {
     CHECK_EQ(b.s.faults(), 0u); }
 }
 
+// The thresholds come from Configure, per joint: a 378:1 gearmotor's encoder (50.4 counts/deg)
+// gets the 34:1's angles in its counts (0.66 deg -> 33, 1.8 deg -> 91; host link/config.py).
+// Without Configure they are the 34:1's 3 and 8 counts (supervisor.h, README.md).
+void test_stall_thresholds_from_configure() {
+  { Config d; config_defaults(d);
+    CHECK(d.stall_travel[0] == 3 && d.stall_travel[1] == 3 && d.hold_error[0] == 8 && d.hold_error[1] == 8,
+          "defaults: stall_travel %u %u, hold_error %u %u", d.stall_travel[0], d.stall_travel[1], d.hold_error[0],
+          d.hold_error[1]); }
+  const uint8_t travel[2] = {33, 20};
+  for (uint8_t j = 0; j < 2; ++j) {
+    for (int sign = -1; sign <= 1; sign += 2) {
+      // 1 count per tick of setpoint, the count frozen: trips T ticks later (not at 3 counts).
+      Bench b;
+      b.c.stall_travel[0] = travel[0]; b.c.stall_travel[1] = travel[1];
+      b.in.duty[j] = static_cast<int16_t>(sign * 900);
+      int k = 0;
+      for (; k < 200 && b.s.faults() == 0u; ++k) b.tick(j, 0, sign * k);
+      CHECK(b.s.faults() == (uint32_t)(F_FOLLOWING_ERROR | F_ENCODER), "joint %u sign %d: faults 0x%x", j, sign,
+            (unsigned)b.s.faults());
+      CHECK(k == travel[j] + 1, "joint %u sign %d: tripped at tick %d, expected %d", j, sign, k, travel[j] + 1);
+      CHECK_EQ(b.s.fault_joint(), j);
+      CHECK_EQ(b.s.fault_value(), sign * travel[j]);
+      // Q8: T - 1/256 counts of travel pass.
+      Bench e;
+      e.c.stall_travel[0] = travel[0]; e.c.stall_travel[1] = travel[1];
+      e.in.duty[j] = static_cast<int16_t>(sign * 900);
+      e.tick(j, 0, 0.0);
+      CHECK_EQ(e.tick(j, 0, sign * (256.0 * travel[j] - 1) / 256.0), 0u);
+      CHECK_EQ(e.tick(j, 0, sign * static_cast<double>(travel[j])), (uint32_t)(F_FOLLOWING_ERROR | F_ENCODER));
+    }
+  }
+  // The hold rule at hold_error 91: 91 counts of error hold for ever, 92 trip at the 151st tick.
+  { Bench b; b.c.hold_error[1] = 91; b.c.stall_travel[1] = 127; b.in.duty[1] = -700;
+    for (int k = 0; k < 400; ++k) b.tick(1, 0, -91.0);
+    CHECK_EQ(b.s.faults(), 0u); }
+  { Bench b; b.c.hold_error[1] = 91; b.c.stall_travel[1] = 127; b.in.duty[1] = -700;
+    for (int k = 0; k < 150; ++k) CHECK_EQ(b.tick(1, 0, -92.0), 0u);
+    CHECK_EQ(b.tick(1, 0, -92.0), (uint32_t)F_ENCODER); CHECK_EQ(b.s.fault_value(), -700); }
+  // Joint 0's thresholds do not leak into joint 1's rule (joint 1 keeps the default 8).
+  { Bench b; b.c.hold_error[0] = 91; b.in.duty[1] = 700;
+    for (int k = 0; k < 150; ++k) CHECK_EQ(b.tick(1, 0, 9.0), 0u);
+    CHECK_EQ(b.tick(1, 0, 9.0), (uint32_t)F_ENCODER); CHECK_EQ(b.s.fault_joint(), 1); }
+}
+
 // The first tick with the motors on checks the soft limits even if the count did not change
 // (a tick without a count change skips them: an unchanged count passed them last tick).
 void test_first_active_tick_checks_everything() {
@@ -598,6 +642,7 @@ int main() {
   test_first_fault_wins();
   test_disarmed_filter();
   test_stall_edges();
+  test_stall_thresholds_from_configure();
   test_first_active_tick_checks_everything();
   test_encoder_noise();
   test_encoder_noise_e2e();

@@ -1,7 +1,9 @@
 // Configure payload <-> Config: a copy (same layout) plus range checks.
 #include "fivebar/config.h"
 #include "fivebar/protocol_gen.h"
+#include "fivebar/supervisor.h"
 
+#include <stddef.h>
 #include <string.h>
 
 namespace fivebar {
@@ -26,10 +28,25 @@ void config_defaults(Config& c) {
   c.heartbeat_timeout_ms = kDefaultHeartbeatMs;
   c.start_tolerance = 20;
   c.gravity_ff = 0;
+  // the 34:1 gearmotor's (supervisor.h); after the loop, which GCC unrolls when it grows
+  c.stall_travel[0] = c.stall_travel[1] = kEncoderStallTravel;
+  c.hold_error[0] = c.hold_error[1] = kEncoderHoldError;
 }
 
 namespace {
 bool sign_ok(int8_t s) { return s == 1 || s == -1; }
+
+// The stall thresholds, fields 17 and 18 (t: stall_travel, then hold_error), or 0xFF.  Out
+// of line: first_bad's registers are all taken.
+FIVEBAR_NOINLINE uint8_t stall_bad(const uint8_t* t) {
+  static_assert(offsetof(Config, hold_error) == offsetof(Config, stall_travel) + kJoints, "t walks both");
+  // 1..127: the stall rule compares the travel in Q8 counts as an int16 (supervisor.cpp)
+  for (uint8_t j = 0; j < kJoints; ++j)
+    if (static_cast<uint8_t>(t[j] - 1) > 126) return 17;
+  for (uint8_t j = kJoints; j < 2 * kJoints; ++j)
+    if (t[j] == 0) return 18;
+  return 0xFF;
+}
 
 // 0-based schema index of the first invalid field, or 0xFF.
 uint8_t first_bad(const Config& c) {
@@ -50,7 +67,7 @@ uint8_t first_bad(const Config& c) {
   }
   if (c.counts_per_rev_milli == 0) return 13;
   if (c.gravity_ff > 1) return 16;
-  return 0xFF;
+  return stall_bad(c.stall_travel);
 }
 }  // namespace
 

@@ -110,7 +110,7 @@ uint8_t Store::byte_at(uint16_t i, const Config& c, const TrajStore& t) {
     if (kind_ == kRecConfig) {
       // config_serialize() is a copy of the packed, little-endian Config (config.h
       // static_asserts the layout): byte k of the payload is byte k of the struct, so
-      // no 73-byte copy on the stack (it pushed main's frame past 63 bytes on the AVR).
+      // no kConfigBytes copy on the stack (it pushed main's frame past 63 bytes on the AVR).
       return reinterpret_cast<const uint8_t*>(&c)[k];
     }
     return k == 0 ? t.n_segments() : t.active()[k - 1];

@@ -203,13 +203,17 @@ void Supervisor::joint_rare(const Config& c, const SupervisorInput& in, uint8_t 
     const Joint& js = js_[j];
     const int16_t travel = static_cast<int16_t>(static_cast<uint16_t>(static_cast<uint32_t>(sp) >> 8) -
                                                 static_cast<uint16_t>(js.sp_ref));
-    if (duty > 0 ? (travel >= kEncoderStallTravel * 256 && ferr >= kEncoderStallTravel)
-                 : (travel <= -kEncoderStallTravel * 256 && ferr <= -kEncoderStallTravel)) {
+    // The thresholds are Configure's (the host scales them by the encoder's counts per degree).
+    const uint8_t* const cj = reinterpret_cast<const uint8_t*>(&c) + j;
+    const uint8_t tr = *(cj + offsetof(Config, stall_travel));  // 1..127 (config.cpp)
+    const int16_t lim = static_cast<int16_t>(static_cast<uint16_t>(tr) << 8);  // Q8
+    if (duty > 0 ? (travel >= lim && ferr >= tr)
+                 : (travel <= static_cast<int16_t>(-lim) && ferr <= -static_cast<int32_t>(tr))) {
       // the joint does not follow and the count cannot tell why: a stall or a blind encoder
       trip(F_FOLLOWING_ERROR, j, ferr);
       trip(F_ENCODER, j, duty);
     }
-    if (js.still > kEncoderFaultTicks && beyond(ferr, static_cast<uint16_t>(kEncoderHoldError)))
+    if (js.still > kEncoderFaultTicks && beyond(ferr, *(cj + offsetof(Config, hold_error))))
       trip(F_ENCODER, j, duty);  // a stall while holding
   }
   if (f & K_SAT) trip(F_PWM_SATURATION, j, duty);

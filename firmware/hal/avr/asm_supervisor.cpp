@@ -106,15 +106,21 @@ uint8_t Supervisor::joint_flags(const uint8_t* zp, const uint8_t* yp, Joint* jp,
       "cpi %A[a], lo8(2*%[fd]+1)\n\t" "ldi %[k], hi8(2*%[fd]+1)\n\t" "cpc %B[a], %[k]\n\t"
       "brcs 10f\n\t"
       // pushing hard without a count: a rule can trip only after kEncoderFaultTicks ticks or
-      // with kEncoderStallTravel counts of travel (Q8) in the duty's direction; else nothing
+      // with stall_travel counts of travel (Q8) in the duty's direction; else nothing.
+      // stall_travel[J] (1..127) is at Y + otr - J: past LDD's reach, so Y moves (nothing
+      // reads Y after this); travel >= T * 256 is hi8(travel) >= T, and travel <= -T * 256
+      // is travel < (-T) * 256 + 1.
       "ld %[k], X\n\t" "cpi %[k], 151\n\t" "brsh 12f\n\t"
       "ldd %C[a], Z+%[os]+1\n\t" "ldd %D[a], Z+%[os]+2\n\t"
       "adiw r26, 5\n\t" "ld %A[b], X+\n\t" "ld %B[b], X\n\t" "sbiw r26, 6\n\t"
       "sub %C[a], %A[b]\n\t" "sbc %D[a], %B[b]\n\t"
+      "subi r28, lo8(-(%[otr]))\n\t" "sbci r29, hi8(-(%[otr]))\n\t"
+      "sbrc %[j], 0\n\t" "sbiw r28, 1\n\t"
+      "ld %[k], Y\n\t"
       "sbrc %B[du], 7\n\t" "rjmp 13f\n\t"
-      "cpi %C[a], lo8(%[tr])\n\t" "ldi %[k], hi8(%[tr])\n\t" "cpc %D[a], %[k]\n\t" "brlt 10f\n\t" "rjmp 12f\n"
+      "cp %D[a], %[k]\n\t" "brlt 10f\n\t" "rjmp 12f\n"
       "13:\n\t"
-      "cpi %C[a], lo8(1-%[tr])\n\t" "ldi %[k], hi8(1-%[tr])\n\t" "cpc %D[a], %[k]\n\t" "brge 10f\n"
+      "neg %[k]\n\t" "cpi %C[a], 1\n\t" "cpc %D[a], %[k]\n\t" "brge 10f\n"
       "12:\n\t" "ori %[f], 8\n"
       "10:\n\t"
       // the saturation timer: ++sat > kPwmSaturationTicks, or 0
@@ -133,7 +139,7 @@ uint8_t Supervisor::joint_flags(const uint8_t* zp, const uint8_t* yp, Joint* jp,
         [os] "I"(offsetof(SupervisorInput, sp_q16)),
         [ovl] "I"(offsetof(Config, vel_limit)), [ofl] "I"(offsetof(Config, ferr_limit)),
         [osmin] "I"(offsetof(Config, soft_min)), [osmax] "I"(offsetof(Config, soft_max)),
-        [fd] "i"(kEncoderFaultDuty), [st] "i"(kPwmSaturationTicks), [tr] "i"(kEncoderStallTravel * 256)
+        [fd] "i"(kEncoderFaultDuty), [st] "i"(kPwmSaturationTicks), [otr] "i"(offsetof(Config, stall_travel))
       : "memory");
   return f;
 }

@@ -33,7 +33,7 @@ void fw_tick();  // firmware/core (declared again here so the HAL builds before 
 }
 
 // Ring sizes: powers of two, indices are uint8_t.  TX holds one full TelemetryBatch frame
-// (100 B) plus an Ack.  RX: the host sends one command at a time (at most 79 B, Configure),
+// (100 B) plus an Ack.  RX: the host sends one command at a time (at most 83 B, Configure),
 // and the main loop drains the ring between ticks; at 1 Mbaud a 0.5 ms tick lets ~50 bytes
 // in, so the Uno's 64 B (RAM: docs/avr.md) still holds them.
 #if defined(FIVEBAR_BOARD_UNO)

@@ -25,6 +25,12 @@ DUTY_FULL = 1024                       # firmware duty units for the full supply
 PWM_LIMIT_DEFAULT_DUTY = PWM_LIMIT_DEFAULT / DUTY_FULL
 Q8 = 256
 COUNTS_PER_REV = 48 * 34.014           # 48 CPR (x4) on the motor shaft x 34.014:1 gearbox = 1632.672
+#: The firmware's stall / hold thresholds when Configure has not been sent (supervisor.h
+#: kEncoderStallTravel, kEncoderHoldError), counts: sized for the 34:1 gearmotor (4.535 counts/deg:
+#: 0.66 and 1.8 deg).  The host sends the same angles in the motor's counts, never fewer counts
+#: than these: below them a coarser encoder's one-count steps are the PID's stick-slip itself.
+STALL_TRAVEL_MIN_COUNTS = 3
+HOLD_ERROR_MIN_COUNTS = 8
 ZERO_DEG = (153.55, 83.07)             # the paper's encoder zero pose (sec. 3.3, Table 2)
 ENCODER_SIGN = (-1, -1)                # Table 2: counts grow while the link angles fall
 
@@ -72,6 +78,11 @@ class DeviceConfig:
     ferr_limit_deg: float = 8.0
     heartbeat_timeout_ms: int = 100      # motors off <= 100 ms after the last heartbeat
     start_tolerance_deg: float = 2.0
+    #: The supervisor's stall rule: setpoint travel without a count change (and the error on that
+    #: side) that trips FOLLOWING_ERROR + ENCODER while the PID pushes hard; deg of the link.
+    stall_travel_deg: float = 0.66
+    #: The hold rule: following error after 150 ms without a count change that trips ENCODER; deg.
+    hold_error_deg: float = 1.8
     gravity_ff: bool = False
     counts_per_rev: float = COUNTS_PER_REV
     zero_deg: tuple[float, float] = ZERO_DEG
@@ -105,7 +116,7 @@ class DeviceConfig:
                 if not math.isfinite(v) or v < 0:
                     bad(f"joint {j} {name} must be finite and >= 0, got {v}")
         for name in ("pwm_limit_duty", "vel_limit_deg_s", "ferr_limit_deg", "start_tolerance_deg",
-                     "counts_per_rev"):
+                     "stall_travel_deg", "hold_error_deg", "counts_per_rev"):
             v = getattr(self, name)
             if not math.isfinite(v) or v <= 0:
                 bad(f"{name} must be finite and > 0, got {v}")
@@ -152,7 +163,8 @@ class DeviceConfig:
         """A copy for gearmotor ``name`` of the Pololu 25D catalogue (mechanism/motors.py): its
         encoder's counts per link revolution (48 x ratio) and the velocity feed-forward on its
         no-load speed line (1 / no-load speed in deg/s); the other gains are per degree of the link,
-        so they carry over."""
+        so they carry over, and so do the limits and the stall / hold thresholds (degrees, sent in
+        the motor's counts: :meth:`stall_counts`)."""
         from ..mechanism.motors import motor
 
         m = motor(name)
@@ -162,6 +174,23 @@ class DeviceConfig:
         cfg.validate()
         return cfg
 
+    def stall_counts(self) -> tuple[int, int]:
+        """(stall_travel, hold_error) in encoder counts for Configure: ``stall_travel_deg`` and
+        ``hold_error_deg`` times counts per degree, rounded, never under the firmware's defaults
+        (STALL_TRAVEL_MIN_COUNTS, HOLD_ERROR_MIN_COUNTS; the 34:1 gives exactly them: 2.99 -> 3,
+        8.16 -> 8).  InputError if one does not fit the firmware's range (1..127, 1..255 counts)."""
+        self.validate()
+        c = self.counts_per_deg
+        travel = max(STALL_TRAVEL_MIN_COUNTS, int(round(self.stall_travel_deg * c)))
+        hold = max(HOLD_ERROR_MIN_COUNTS, int(round(self.hold_error_deg * c)))
+        if travel > 127:
+            raise InputError(f"device config: stall_travel_deg {self.stall_travel_deg:g} = {travel} counts "
+                             f"at {c:.2f} counts/deg; the firmware takes at most 127")
+        if hold > 255:
+            raise InputError(f"device config: hold_error_deg {self.hold_error_deg:g} = {hold} counts "
+                             f"at {c:.2f} counts/deg; the firmware takes at most 255")
+        return travel, hold
+
     # -- wire form ---------------------------------------------------------------------------
     def to_fields(self) -> dict[str, Any]:
         """The Configure message's fields (firmware units, arrays are [joint 0, joint 1]).
@@ -169,6 +198,8 @@ class DeviceConfig:
         The firmware's PID per tick (protocol/schema.toml gives the units): error ``e`` in counts,
         ``duty = (kp*e + ki*sum(e) - kd*dpos + kff*v) / 256`` in units of 1/1024 of the supply,
         ``sum(e)`` over ticks, ``dpos`` the measured and ``v`` the planned velocity in counts/tick.
+        The stall / hold thresholds are degrees in counts (:meth:`stall_counts`), the same for both
+        joints (one encoder map).
         With ``c`` counts per degree and ``T`` = 1/1000 s the physical gains convert as
         kp = kp_per_deg*1024/c*256, ki = ki_per_deg_s*1024*T/c*256,
         kd = kd_per_deg_s*1024/(c*T)*256, kff likewise, i_limit = i_limit_duty*1024*256.
@@ -205,6 +236,8 @@ class DeviceConfig:
             "start_tolerance": _u16(max(1.0, self.start_tolerance_deg * c), "start_tolerance"),
             "gravity_ff": 1 if self.gravity_ff else 0,
         })
+        travel, hold = self.stall_counts()
+        fields.update({"stall_travel": [travel, travel], "hold_error": [hold, hold]})
         return fields
 
     def to_dict(self) -> dict[str, Any]:

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import LinkError
 
-SCHEMA_HASH = 0xA4ED668A
+SCHEMA_HASH = 0x30BA5262
 """First 4 bytes (big-endian) of SHA-256 of the canonical schema JSON without doc/unit keys."""
 MAX_PAYLOAD = 96
 """Largest payload of any frame, bytes."""
@@ -402,14 +402,14 @@ class Identify:
         return {'host_schema_hash': self.host_schema_hash}
 
 
-_S_Configure = struct.Struct('<2h2h2H2H2i2h2i2i2H2H2b2b2iIHHB')
+_S_Configure = struct.Struct('<2h2h2H2H2i2h2i2i2H2H2b2b2iIHHB2B2B')
 
 
 @dataclass(frozen=True, slots=True)
 class Configure:
     """Controller gains, limits and encoder setup; arrays are [joint 0, joint 1]. Refused unless the motors are off (DISARMED or FAULT).
 
-    Message 0x02, host -> device, 73 B payload.
+    Message 0x02, host -> device, 77 B payload.
 
     Fields (offset, type, unit):
         kp: @0 i16[2] [duty/count, Q8] - proportional gain
@@ -429,13 +429,15 @@ class Configure:
         heartbeat_timeout_ms: @68 u16 [ms] - host heartbeat watchdog while armed (0 = protocol default)
         start_tolerance: @70 u16 [counts] - Arm/Start need |pos - first setpoint| <= this
         gravity_ff: @72 u8 [0/1] - enable the gravity feed-forward of the segments
+        stall_travel: @73 u8[2] [counts] - stall rule: setpoint travel without a count change, and the rounded error on that side, that trip FOLLOWING_ERROR + ENCODER while |duty| > 400; 1..127 (else BAD_ARGUMENT); the host sends 0.66 deg of the link in counts, never under 3; firmware default 3
+        hold_error: @75 u8[2] [counts] - hold rule: |error| above this after 150 ticks without a count change while |duty| > 400 trips ENCODER; 1..255 (0: BAD_ARGUMENT); the host sends 1.8 deg of the link in counts, never under 8; firmware default 8
     """
 
     ID: ClassVar[int] = 0x02
     DIRECTION: ClassVar[str] = 'h2d'
     NAME: ClassVar[str] = 'Configure'
-    SIZE: ClassVar[int] = 73
-    MIN_SIZE: ClassVar[int] = 73
+    SIZE: ClassVar[int] = 77
+    MIN_SIZE: ClassVar[int] = 77
     VARIABLE: ClassVar[bool] = False
     FIELDS: ClassVar[tuple[FieldInfo, ...]] = (
         FieldInfo('kp', 'i16[2]', 'i16', 2, True, 0, 4, "duty/count, Q8", "proportional gain", ''),
@@ -455,8 +457,10 @@ class Configure:
         FieldInfo('heartbeat_timeout_ms', 'u16', 'u16', 1, False, 68, 2, "ms", "host heartbeat watchdog while armed (0 = protocol default)", ''),
         FieldInfo('start_tolerance', 'u16', 'u16', 1, False, 70, 2, "counts", "Arm/Start need |pos - first setpoint| <= this", ''),
         FieldInfo('gravity_ff', 'u8', 'u8', 1, False, 72, 1, "0/1", "enable the gravity feed-forward of the segments", ''),
+        FieldInfo('stall_travel', 'u8[2]', 'u8', 2, True, 73, 2, "counts", "stall rule: setpoint travel without a count change, and the rounded error on that side, that trip FOLLOWING_ERROR + ENCODER while |duty| > 400; 1..127 (else BAD_ARGUMENT); the host sends 0.66 deg of the link in counts, never under 3; firmware default 3", ''),
+        FieldInfo('hold_error', 'u8[2]', 'u8', 2, True, 75, 2, "counts", "hold rule: |error| above this after 150 ticks without a count change while |duty| > 400 trips ENCODER; 1..255 (0: BAD_ARGUMENT); the host sends 1.8 deg of the link in counts, never under 8; firmware default 8", ''),
     )
-    DTYPE: ClassVar[np.dtype | None] = np.dtype([('kp', '<i2', (2,)), ('ki', '<i2', (2,)), ('kd', '<u2', (2,)), ('kff', '<u2', (2,)), ('i_limit', '<i4', (2,)), ('pwm_limit', '<i2', (2,)), ('soft_min', '<i4', (2,)), ('soft_max', '<i4', (2,)), ('vel_limit', '<u2', (2,)), ('ferr_limit', '<u2', (2,)), ('enc_sign', 'i1', (2,)), ('motor_sign', 'i1', (2,)), ('zero_offset', '<i4', (2,)), ('counts_per_rev_milli', '<u4'), ('heartbeat_timeout_ms', '<u2'), ('start_tolerance', '<u2'), ('gravity_ff', 'u1')])
+    DTYPE: ClassVar[np.dtype | None] = np.dtype([('kp', '<i2', (2,)), ('ki', '<i2', (2,)), ('kd', '<u2', (2,)), ('kff', '<u2', (2,)), ('i_limit', '<i4', (2,)), ('pwm_limit', '<i2', (2,)), ('soft_min', '<i4', (2,)), ('soft_max', '<i4', (2,)), ('vel_limit', '<u2', (2,)), ('ferr_limit', '<u2', (2,)), ('enc_sign', 'i1', (2,)), ('motor_sign', 'i1', (2,)), ('zero_offset', '<i4', (2,)), ('counts_per_rev_milli', '<u4'), ('heartbeat_timeout_ms', '<u2'), ('start_tolerance', '<u2'), ('gravity_ff', 'u1'), ('stall_travel', 'u1', (2,)), ('hold_error', 'u1', (2,))])
 
     kp: tuple[int, ...] = (0, 0)
     ki: tuple[int, ...] = (0, 0)
@@ -475,6 +479,8 @@ class Configure:
     heartbeat_timeout_ms: int = 0
     start_tolerance: int = 0
     gravity_ff: int = 0
+    stall_travel: tuple[int, ...] = (0, 0)
+    hold_error: tuple[int, ...] = (0, 0)
 
     def __post_init__(self) -> None:
         _set_array(self, 'kp', 2)
@@ -490,25 +496,27 @@ class Configure:
         _set_array(self, 'enc_sign', 2)
         _set_array(self, 'motor_sign', 2)
         _set_array(self, 'zero_offset', 2)
+        _set_array(self, 'stall_travel', 2)
+        _set_array(self, 'hold_error', 2)
 
     def pack(self) -> bytes:
         """The payload bytes (little-endian); ProtocolError if a value does not fit."""
         try:
-            return _S_Configure.pack(*self.kp, *self.ki, *self.kd, *self.kff, *self.i_limit, *self.pwm_limit, *self.soft_min, *self.soft_max, *self.vel_limit, *self.ferr_limit, *self.enc_sign, *self.motor_sign, *self.zero_offset, self.counts_per_rev_milli, self.heartbeat_timeout_ms, self.start_tolerance, self.gravity_ff)
+            return _S_Configure.pack(*self.kp, *self.ki, *self.kd, *self.kff, *self.i_limit, *self.pwm_limit, *self.soft_min, *self.soft_max, *self.vel_limit, *self.ferr_limit, *self.enc_sign, *self.motor_sign, *self.zero_offset, self.counts_per_rev_milli, self.heartbeat_timeout_ms, self.start_tolerance, self.gravity_ff, *self.stall_travel, *self.hold_error)
         except struct.error:
             raise ProtocolError(_explain(self)) from None
 
     @classmethod
     def unpack(cls, payload: bytes) -> "Configure":
         """Decode a payload; ProtocolError if its length is wrong."""
-        if len(payload) != 73:
-            raise ProtocolError(f"Configure: payload is {len(payload)} B, expected 73 B")
+        if len(payload) != 77:
+            raise ProtocolError(f"Configure: payload is {len(payload)} B, expected 77 B")
         v = _S_Configure.unpack(payload)
-        return cls(v[0:2], v[2:4], v[4:6], v[6:8], v[8:10], v[10:12], v[12:14], v[14:16], v[16:18], v[18:20], v[20:22], v[22:24], v[24:26], v[26], v[27], v[28], v[29])
+        return cls(v[0:2], v[2:4], v[4:6], v[6:8], v[8:10], v[10:12], v[12:14], v[14:16], v[16:18], v[18:20], v[20:22], v[22:24], v[24:26], v[26], v[27], v[28], v[29], v[30:32], v[32:34])
 
     def to_dict(self) -> dict[str, Any]:
         """Field values by name (arrays as lists), e.g. for JSON."""
-        return {'kp': list(self.kp), 'ki': list(self.ki), 'kd': list(self.kd), 'kff': list(self.kff), 'i_limit': list(self.i_limit), 'pwm_limit': list(self.pwm_limit), 'soft_min': list(self.soft_min), 'soft_max': list(self.soft_max), 'vel_limit': list(self.vel_limit), 'ferr_limit': list(self.ferr_limit), 'enc_sign': list(self.enc_sign), 'motor_sign': list(self.motor_sign), 'zero_offset': list(self.zero_offset), 'counts_per_rev_milli': self.counts_per_rev_milli, 'heartbeat_timeout_ms': self.heartbeat_timeout_ms, 'start_tolerance': self.start_tolerance, 'gravity_ff': self.gravity_ff}
+        return {'kp': list(self.kp), 'ki': list(self.ki), 'kd': list(self.kd), 'kff': list(self.kff), 'i_limit': list(self.i_limit), 'pwm_limit': list(self.pwm_limit), 'soft_min': list(self.soft_min), 'soft_max': list(self.soft_max), 'vel_limit': list(self.vel_limit), 'ferr_limit': list(self.ferr_limit), 'enc_sign': list(self.enc_sign), 'motor_sign': list(self.motor_sign), 'zero_offset': list(self.zero_offset), 'counts_per_rev_milli': self.counts_per_rev_milli, 'heartbeat_timeout_ms': self.heartbeat_timeout_ms, 'start_tolerance': self.start_tolerance, 'gravity_ff': self.gravity_ff, 'stall_travel': list(self.stall_travel), 'hold_error': list(self.hold_error)}
 
 
 _S_Zero = struct.Struct('<')

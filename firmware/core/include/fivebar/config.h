@@ -71,10 +71,12 @@ struct __attribute__((packed)) Config {
   uint16_t heartbeat_timeout_ms;
   uint16_t start_tolerance;     // counts
   uint8_t gravity_ff;           // 0/1
+  uint8_t stall_travel[kJoints];  // counts, 1..127: the stall rule (supervisor.h)
+  uint8_t hold_error[kJoints];    // counts, 1..255: the hold rule (supervisor.h)
 };
 
 // Size of the Configure payload (and of the EEPROM config record's payload).
-constexpr uint8_t kConfigBytes = 73;
+constexpr uint8_t kConfigBytes = 77;
 static_assert(sizeof(Config) == kConfigBytes, "Config must mirror the Configure payload");
 #if defined(__BYTE_ORDER__) && (__BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__)
 #error "Config is copied from the little-endian wire format"

@@ -21,7 +21,7 @@ namespace fivebar {
 namespace proto {
 
 // First 4 bytes (big-endian) of SHA-256 of the canonical schema JSON without doc/unit keys.
-constexpr uint32_t SCHEMA_HASH = 0xA4ED668Aul;
+constexpr uint32_t SCHEMA_HASH = 0x30BA5262ul;
 constexpr uint16_t MAX_PAYLOAD = 96;   // bytes
 constexpr uint16_t FRAME_OVERHEAD = 4;  // id u8, seq u8, crc16 u16
 constexpr uint16_t MAX_FRAME = 100;   // decoded frame: id, seq, payload, crc
@@ -455,8 +455,8 @@ static_assert(sizeof(Identify) == 4, "Identify: struct layout is not the wire la
 // Controller gains, limits and encoder setup; arrays are [joint 0, joint 1]. Refused unless the motors are off (DISARMED or FAULT).
 struct Configure {
   static constexpr MsgId ID = MsgId::Configure;
-  static constexpr uint16_t SIZE = 73;      // payload bytes
-  static constexpr uint16_t MIN_SIZE = 73;
+  static constexpr uint16_t SIZE = 77;      // payload bytes
+  static constexpr uint16_t MIN_SIZE = 77;
   static constexpr bool VARIABLE = false;
   int16_t kp[2];  // @0 i16[2] [duty/count, Q8] proportional gain
   int16_t ki[2];  // @4 i16[2] [duty/(count*tick), Q8] integral gain (the integral is the sum of errors over ticks)
@@ -475,12 +475,14 @@ struct Configure {
   uint16_t heartbeat_timeout_ms;  // @68 u16 [ms] host heartbeat watchdog while armed (0 = protocol default)
   uint16_t start_tolerance;  // @70 u16 [counts] Arm/Start need |pos - first setpoint| <= this
   uint8_t gravity_ff;  // @72 u8 [0/1] enable the gravity feed-forward of the segments
+  uint8_t stall_travel[2];  // @73 u8[2] [counts] stall rule: setpoint travel without a count change, and the rounded error on that side, that trip FOLLOWING_ERROR + ENCODER while |duty| > 400; 1..127 (else BAD_ARGUMENT); the host sends 0.66 deg of the link in counts, never under 3; firmware default 3
+  uint8_t hold_error[2];  // @75 u8[2] [counts] hold rule: |error| above this after 150 ticks without a count change while |duty| > 400 trips ENCODER; 1..255 (0: BAD_ARGUMENT); the host sends 1.8 deg of the link in counts, never under 8; firmware default 8
 
   // Writes the payload to out (SIZE bytes of room); returns the bytes written.
   uint16_t encode(uint8_t* out) const {
 #if FIVEBAR_PROTO_RAW_LAYOUT
-    memcpy(out, this, 73);
-    return 73;
+    memcpy(out, this, 77);
+    return 77;
 #else
     for (uint8_t i = 0; i < 2; ++i) detail::put_i16(out + 0 + 2 * i, kp[i]);
     for (uint8_t i = 0; i < 2; ++i) detail::put_i16(out + 4 + 2 * i, ki[i]);
@@ -499,14 +501,16 @@ struct Configure {
     detail::put_u16(out + 68, heartbeat_timeout_ms);
     detail::put_u16(out + 70, start_tolerance);
     detail::put_u8(out + 72, gravity_ff);
-    return 73;
+    for (uint8_t i = 0; i < 2; ++i) detail::put_u8(out + 73 + 1 * i, stall_travel[i]);
+    for (uint8_t i = 0; i < 2; ++i) detail::put_u8(out + 75 + 1 * i, hold_error[i]);
+    return 77;
 #endif
   }
   // Decodes a payload of len bytes; false (out untouched) if the length is wrong.
   static bool decode(const uint8_t* in, uint16_t len, Configure& out) {
-    if (len != 73) return false;
+    if (len != 77) return false;
 #if FIVEBAR_PROTO_RAW_LAYOUT
-    memcpy(&out, in, 73);
+    memcpy(&out, in, 77);
 #else
     for (uint8_t i = 0; i < 2; ++i) out.kp[i] = detail::get_i16(in + 0 + 2 * i);
     for (uint8_t i = 0; i < 2; ++i) out.ki[i] = detail::get_i16(in + 4 + 2 * i);
@@ -525,12 +529,14 @@ struct Configure {
     out.heartbeat_timeout_ms = detail::get_u16(in + 68);
     out.start_tolerance = detail::get_u16(in + 70);
     out.gravity_ff = detail::get_u8(in + 72);
+    for (uint8_t i = 0; i < 2; ++i) out.stall_travel[i] = detail::get_u8(in + 73 + 1 * i);
+    for (uint8_t i = 0; i < 2; ++i) out.hold_error[i] = detail::get_u8(in + 75 + 1 * i);
 #endif
     return true;
   }
 };
 #if FIVEBAR_PROTO_RAW_LAYOUT
-static_assert(sizeof(Configure) == 73, "Configure: struct layout is not the wire layout");
+static_assert(sizeof(Configure) == 77, "Configure: struct layout is not the wire layout");
 #endif
 
 // The links are at the reference pose: set each joint's count to zero_offset. Arm is refused until this has happened since power-on.
@@ -1369,7 +1375,7 @@ struct TrajData {
 inline bool payload_len_ok(uint8_t id, uint16_t len) {
   switch (id) {
     case 0x01: return len == 4;
-    case 0x02: return len == 73;
+    case 0x02: return len == 77;
     case 0x03: return len == 0;
     case 0x04: return len == 5;
     case 0x05: return len >= 2 && len <= 50;

@@ -13,21 +13,26 @@
 
 namespace fivebar {
 
-// Stall / blind-encoder checks (constants in config.h and here).  The count is the only
-// motion sensor, so a jammed joint and a cut encoder wire look the same: high duty, no
-// count.  Per joint the supervisor keeps the setpoint (Q8 counts) of the tick of the last
-// count change.  Without a count change since then, while |duty| > kEncoderFaultDuty:
-// (a) STALL: the setpoint has moved kEncoderStallTravel counts or more away from there in
-//     the direction the PID pushes, and the rounded error is kEncoderStallTravel counts or
-//     more on that side.  A joint that follows crosses a count boundary about once per
-//     count of travel; this PID's stick-slip stretches that past 2 counts on healthy runs
-//     (2 counts tripped bench/bench_tracking.py at 2.3 and 2.6 counts of error; docs/safety.md
-//     H-STALL), so 3, and both conditions are needed.  Latches FOLLOWING_ERROR
-//     (value: the error) and ENCODER (the count may be what failed: the zero is dropped).
+// Stall / blind-encoder checks (constants in config.h, thresholds in Configure).  The count
+// is the only motion sensor, so a jammed joint and a cut encoder wire look the same: high
+// duty, no count.  Per joint the supervisor keeps the setpoint (Q8 counts) of the tick of the
+// last count change.  Without a count change since then, while |duty| > kEncoderFaultDuty:
+// (a) STALL: the setpoint has moved Config::stall_travel counts or more away from there in
+//     the direction the PID pushes, and the rounded error is stall_travel counts or more on
+//     that side.  A joint that follows crosses a count boundary about once per count of
+//     travel; this PID's stick-slip stretches that past 2 counts on healthy runs with the
+//     34:1 gearmotor (2 counts tripped bench/bench_tracking.py at 2.3 and 2.6 counts of error;
+//     docs/safety.md H-STALL), so 3 there, and both conditions are needed.  Latches
+//     FOLLOWING_ERROR (value: the error) and ENCODER (the count may be what failed: the zero
+//     is dropped).
 // (b) HOLD: more than kEncoderFaultTicks ticks since the last count and |following error|
-//     above kEncoderHoldError counts (a stall while holding): ENCODER, value the duty.
-constexpr int16_t kEncoderStallTravel = 3;   // counts (0.66 deg) of setpoint travel without a count
-constexpr int32_t kEncoderHoldError = 8;     // counts (1.8 deg) of following error while holding
+//     above Config::hold_error counts (a stall while holding): ENCODER, value the duty.
+// Stick-slip is an angle of the link, not a number of counts: a finer encoder (a higher gear
+// ratio) needs more counts for the same angle, so the host sends both thresholds in Configure
+// scaled by its counts per degree (host/fivebar_host/link/config.py).  The defaults (no
+// Configure) are the 34:1 gearmotor's (4.535 counts/deg):
+constexpr uint8_t kEncoderStallTravel = 3;   // counts (0.66 deg) of setpoint travel without a count
+constexpr uint8_t kEncoderHoldError = 8;     // counts (1.8 deg) of following error while holding
 
 // What the tick measured, for the checks.
 struct SupervisorInput {
