@@ -275,6 +275,7 @@ void macro(Cursor& c) {
       m.detect_ma = static_cast<uint16_t>(c.u16() % 3000);
       m.still_ticks = static_cast<uint16_t>(c.u8());
       m.max_ticks = static_cast<uint16_t>(c.u16());
+      m.min_travel = static_cast<uint16_t>(c.u8() & 1 ? c.u16() : 4);
       send_msg(m);
       break;
     }

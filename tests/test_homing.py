@@ -142,7 +142,8 @@ def test_bad_home_arguments_are_refused(lockstep_sim: NativeSim) -> None:
     with Device(lockstep_sim.port, SimClock(lockstep_sim)) as dev:
         for field, value, index in (("first_joint", 2, 1), ("step_q16", [0, 1486], 2),
                                     ("step_q16", [1486, 65 << 16], 2), ("duty_limit", 401, 3),
-                                    ("detect_ma", 0, 4), ("still_ticks", 0, 5), ("max_ticks", 0, 8)):
+                                    ("detect_ma", 0, 4), ("still_ticks", 0, 5), ("max_ticks", 0, 8),
+                                    ("min_travel", 0, 9)):
             bad = M.Home(**{**good, field: value})
             with pytest.raises(CommandRefused) as exc:
                 dev.command(bad)
@@ -163,6 +164,30 @@ def test_home_message_from_the_plants_stops() -> None:
     assert list(m.backoff_count) == [0, 0]
     # 5 deg/s = 0.0227 counts/tick = 1486 in Q16; 2 A through 0.941 Ohm at 6 V (+ back-emf) = 324 duty
     assert abs(m.step_q16[0]) == 1486 and m.duty_limit == 324 and m.detect_ma == 1600
+    # the stop's minimum travel: 0.9 deg = 4.08 counts -> 4 (the firmware's former fixed value)
+    assert m.min_travel == 4
+
+
+def test_min_travel_follows_the_encoder() -> None:
+    """0.9 deg of the link in the motor's counts: 378:1 has 48 * 378 / 360 = 50.4 counts/deg ->
+    45 counts; 20.4:1 (2.72 counts/deg: 2.4 counts) keeps the floor of 4 counts."""
+    assert home_message(CFG.for_motor("378:1")).min_travel == 45
+    assert home_message(CFG.for_motor("20.4:1")).min_travel == 4
+    with pytest.raises(InputError, match="min_travel_deg must be a positive number"):
+        HomingParams(min_travel_deg=0.0)
+
+
+def test_the_stop_counts_only_past_min_travel() -> None:
+    """The device takes the Home message's min_travel: joint 1 starts 2 deg from its stop (110 deg);
+    told 0.9 deg it homes, told 3 deg (the joint can only move 2) it is not taken for one at its
+    stop and the sweep runs out."""
+    with NativeSim(lockstep=True) as sim:
+        r, err = home_from(sim, (120.0, 108.0), params=HomingParams(speed_deg_s=10.0, max_travel_deg=40.0))
+    assert r.zeroed and np.all(np.abs(err) <= TOL_COUNTS), (r, err)
+    with NativeSim(lockstep=True) as sim:
+        with pytest.raises(HomingError, match="homing joint 1 failed: no stop"):
+            home_from(sim, (120.0, 108.0),
+                      params=HomingParams(speed_deg_s=10.0, max_travel_deg=6.0, min_travel_deg=3.0))
 
 
 def test_stops_from_a_design_file(tmp_path: Path) -> None:

@@ -404,6 +404,7 @@ bool handle_frame(Core& c) {
       a.detect_ma = m.detect_ma;
       a.still_ticks = m.still_ticks;
       a.max_ticks = m.max_ticks;
+      a.min_travel = m.min_travel;
       const uint8_t bad = home_check(a);
       if (bad) { finish(c, id, seq, E_BAD_ARGUMENT, bad); return true; }
       post_request(c, id, seq, REQ_HOME, 0);

@@ -47,6 +47,7 @@ uint8_t home_check(const HomeArgs& a) {
   if (a.detect_ma == 0) return 4;
   if (a.still_ticks == 0) return 5;
   if (a.max_ticks == 0) return 8;
+  if (a.min_travel == 0) return 9;
   return 0;
 }
 
@@ -89,7 +90,7 @@ void home_step(Core& c) {
     const int32_t amps = ma < 0 ? -static_cast<int32_t>(ma) : ma;
     h.amps_q4 += amps - (h.amps_q4 >> 4);
     const int32_t travel = wrap_add32(c.pos[j], wrap_neg32(h.start));
-    if (travel >= kHomeMinTravel || travel <= -kHomeMinTravel) h.moved = 1;
+    if (mag32(travel) >= h.a.min_travel) h.moved = 1;
     // The stop: pushing at the low limit (the current is there) and not moving.
     if (h.moved && c.sin.delta[j] == 0 && (h.amps_q4 >> 4) >= static_cast<int32_t>(h.a.detect_ma)) {
       if (h.still != 0xFFFF) ++h.still;

@@ -47,6 +47,12 @@ DEFAULT_DETECT_FRACTION = 0.8
 DEFAULT_STILL_S = 0.15
 #: the sweep that must find the stop: more than any joint's travel between its stops
 DEFAULT_MAX_TRAVEL_DEG = 150.0
+#: a stop counts only after the joint has moved this far since its seek began (a joint that
+#: cannot move, or only takes up its gearbox's backlash, is not at its stop): the firmware's
+#: former fixed 4 counts with the 34:1 gearmotor (0.88 deg), sent in the motor's counts
+DEFAULT_MIN_TRAVEL_DEG = 0.9
+#: ... and never fewer counts than that (a coarser encoder's single count is its quantization)
+MIN_TRAVEL_MIN_COUNTS = 4
 
 
 class HomingError(FivebarError):
@@ -62,9 +68,11 @@ class HomingParams:
     detect_fraction: float = DEFAULT_DETECT_FRACTION
     still_s: float = DEFAULT_STILL_S
     max_travel_deg: float = DEFAULT_MAX_TRAVEL_DEG
+    min_travel_deg: float = DEFAULT_MIN_TRAVEL_DEG
 
     def __post_init__(self) -> None:
-        for name in ("speed_deg_s", "current_A", "detect_fraction", "still_s", "max_travel_deg"):
+        for name in ("speed_deg_s", "current_A", "detect_fraction", "still_s", "max_travel_deg",
+                     "min_travel_deg"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise InputError(f"homing: {name} must be a positive number, got {v!r}")
@@ -109,7 +117,8 @@ def home_message(config: DeviceConfig | None = None, stops: HomingStops | None =
     ``backoff_deg``: where each joint goes after its stop (default: the encoder map's zero pose,
     i.e. the design's start pose).  The duty bound is ``current_A`` through the motor's circuit
     resistance (winding at ambient plus the driver's on-resistance, plant_params.json) plus the
-    back-emf at the homing speed."""
+    back-emf at the homing speed.  The stop's minimum travel is ``min_travel_deg`` in the encoder's
+    counts (at least MIN_TRAVEL_MIN_COUNTS)."""
     cfg = config or DeviceConfig()
     st = stops or default_stops()
     hp = params or HomingParams()
@@ -138,13 +147,17 @@ def home_message(config: DeviceConfig | None = None, stops: HomingStops | None =
     if not 1 <= max_ticks <= 0xFFFF or not 1 <= still_ticks <= 0xFFFF:
         raise InputError(f"homing: {hp.max_travel_deg:g} deg at {hp.speed_deg_s:g} deg/s is "
                          f"{max_ticks} ticks, outside 1..65535 (speed up or shorten the sweep)")
+    min_travel = max(MIN_TRAVEL_MIN_COUNTS, round(hp.min_travel_deg * cpd))
+    if min_travel > 0xFFFF:
+        raise InputError(f"homing: min_travel_deg {hp.min_travel_deg:g} is {min_travel} counts, over 65535")
     # counts grow with the angle when the encoder sign is +1
     steps = [st.direction(j) * int(cfg.encoder_sign[j]) * max(1, round(counts_per_tick * 65536)) for j in (0, 1)]
     return M.Home(first_joint=int(st.order[0]), step_q16=[int(v) for v in steps], duty_limit=int(duty),
                   detect_ma=int(round(hp.detect_fraction * hp.current_A * 1000)),
                   still_ticks=int(still_ticks),
                   stop_count=[int(round(float(v))) for v in stop_c],
-                  backoff_count=[int(round(float(v))) for v in back_c], max_ticks=int(max_ticks))
+                  backoff_count=[int(round(float(v))) for v in back_c], max_ticks=int(max_ticks),
+                  min_travel=int(min_travel))
 
 
 def _wait_homed(dev: Device, start_events: int, timeout_s: float) -> tuple[dict[int, tuple[int, int]], int]:

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import LinkError
 
-SCHEMA_HASH = 0x30BA5262
+SCHEMA_HASH = 0x7DE545DC
 """First 4 bytes (big-endian) of SHA-256 of the canonical schema JSON without doc/unit keys."""
 MAX_PAYLOAD = 96
 """Largest payload of any frame, bytes."""
@@ -1474,14 +1474,14 @@ class Text:
         return {'level': self.level, 'text': self.text}
 
 
-_S_Home = struct.Struct('<B2iHHH2i2iH')
+_S_Home = struct.Struct('<B2iHHH2i2iHH')
 
 
 @dataclass(frozen=True, slots=True)
 class Home:
-    """DISARMED -> HOMING: home both joints, first_joint first: each moves at its step_q16 per tick towards its mechanical stop with its duty held within duty_limit; the stop is |current| >= detect_ma with no count change for still_ticks ticks, after the joint has moved 4 counts; there the joint's count becomes its stop_count, then it moves to its backoff_count while the other joint holds. After both: zeroed, HOLD.
+    """DISARMED -> HOMING: home both joints, first_joint first: each moves at its step_q16 per tick towards its mechanical stop with its duty held within duty_limit; the stop is |current| >= detect_ma with no count change for still_ticks ticks, after the joint has moved min_travel counts; there the joint's count becomes its stop_count, then it moves to its backoff_count while the other joint holds. After both: zeroed, HOLD.
 
-    Message 0x0F, host -> device, 33 B payload.
+    Message 0x0F, host -> device, 35 B payload.
 
     Fields (offset, type, unit):
         first_joint: @0 u8 - joint homed first (0 or 1); the other follows
@@ -1492,13 +1492,14 @@ class Home:
         stop_count: @15 i32[2] [counts] - count each joint is given at its stop (the stop's angle through the encoder map)
         backoff_count: @23 i32[2] [counts] - count each joint backs off to after its stop (new reference), at the same speed
         max_ticks: @31 u16 [ticks] - give up (HOMING_FAILED) if a joint finds no stop within this many ticks of seeking (not 0)
+        min_travel: @33 u16 [counts] - a stop counts only after the joint has moved this far since its seek began, so a joint that cannot move (jammed, or taking up its gearbox's backlash) is not taken for one at its stop (not 0); the host sends 0.9 deg of the link in counts, never under 4
     """
 
     ID: ClassVar[int] = 0x0F
     DIRECTION: ClassVar[str] = 'h2d'
     NAME: ClassVar[str] = 'Home'
-    SIZE: ClassVar[int] = 33
-    MIN_SIZE: ClassVar[int] = 33
+    SIZE: ClassVar[int] = 35
+    MIN_SIZE: ClassVar[int] = 35
     VARIABLE: ClassVar[bool] = False
     FIELDS: ClassVar[tuple[FieldInfo, ...]] = (
         FieldInfo('first_joint', 'u8', 'u8', 1, False, 0, 1, "", "joint homed first (0 or 1); the other follows", ''),
@@ -1509,8 +1510,9 @@ class Home:
         FieldInfo('stop_count', 'i32[2]', 'i32', 2, True, 15, 8, "counts", "count each joint is given at its stop (the stop's angle through the encoder map)", ''),
         FieldInfo('backoff_count', 'i32[2]', 'i32', 2, True, 23, 8, "counts", "count each joint backs off to after its stop (new reference), at the same speed", ''),
         FieldInfo('max_ticks', 'u16', 'u16', 1, False, 31, 2, "ticks", "give up (HOMING_FAILED) if a joint finds no stop within this many ticks of seeking (not 0)", ''),
+        FieldInfo('min_travel', 'u16', 'u16', 1, False, 33, 2, "counts", "a stop counts only after the joint has moved this far since its seek began, so a joint that cannot move (jammed, or taking up its gearbox's backlash) is not taken for one at its stop (not 0); the host sends 0.9 deg of the link in counts, never under 4", ''),
     )
-    DTYPE: ClassVar[np.dtype | None] = np.dtype([('first_joint', 'u1'), ('step_q16', '<i4', (2,)), ('duty_limit', '<u2'), ('detect_ma', '<u2'), ('still_ticks', '<u2'), ('stop_count', '<i4', (2,)), ('backoff_count', '<i4', (2,)), ('max_ticks', '<u2')])
+    DTYPE: ClassVar[np.dtype | None] = np.dtype([('first_joint', 'u1'), ('step_q16', '<i4', (2,)), ('duty_limit', '<u2'), ('detect_ma', '<u2'), ('still_ticks', '<u2'), ('stop_count', '<i4', (2,)), ('backoff_count', '<i4', (2,)), ('max_ticks', '<u2'), ('min_travel', '<u2')])
 
     first_joint: int = 0
     step_q16: tuple[int, ...] = (0, 0)
@@ -1520,6 +1522,7 @@ class Home:
     stop_count: tuple[int, ...] = (0, 0)
     backoff_count: tuple[int, ...] = (0, 0)
     max_ticks: int = 0
+    min_travel: int = 0
 
     def __post_init__(self) -> None:
         _set_array(self, 'step_q16', 2)
@@ -1529,21 +1532,21 @@ class Home:
     def pack(self) -> bytes:
         """The payload bytes (little-endian); ProtocolError if a value does not fit."""
         try:
-            return _S_Home.pack(self.first_joint, *self.step_q16, self.duty_limit, self.detect_ma, self.still_ticks, *self.stop_count, *self.backoff_count, self.max_ticks)
+            return _S_Home.pack(self.first_joint, *self.step_q16, self.duty_limit, self.detect_ma, self.still_ticks, *self.stop_count, *self.backoff_count, self.max_ticks, self.min_travel)
         except struct.error:
             raise ProtocolError(_explain(self)) from None
 
     @classmethod
     def unpack(cls, payload: bytes) -> "Home":
         """Decode a payload; ProtocolError if its length is wrong."""
-        if len(payload) != 33:
-            raise ProtocolError(f"Home: payload is {len(payload)} B, expected 33 B")
+        if len(payload) != 35:
+            raise ProtocolError(f"Home: payload is {len(payload)} B, expected 35 B")
         v = _S_Home.unpack(payload)
-        return cls(v[0], v[1:3], v[3], v[4], v[5], v[6:8], v[8:10], v[10])
+        return cls(v[0], v[1:3], v[3], v[4], v[5], v[6:8], v[8:10], v[10], v[11])
 
     def to_dict(self) -> dict[str, Any]:
         """Field values by name (arrays as lists), e.g. for JSON."""
-        return {'first_joint': self.first_joint, 'step_q16': list(self.step_q16), 'duty_limit': self.duty_limit, 'detect_ma': self.detect_ma, 'still_ticks': self.still_ticks, 'stop_count': list(self.stop_count), 'backoff_count': list(self.backoff_count), 'max_ticks': self.max_ticks}
+        return {'first_joint': self.first_joint, 'step_q16': list(self.step_q16), 'duty_limit': self.duty_limit, 'detect_ma': self.detect_ma, 'still_ticks': self.still_ticks, 'stop_count': list(self.stop_count), 'backoff_count': list(self.backoff_count), 'max_ticks': self.max_ticks, 'min_travel': self.min_travel}
 
 
 _S_LinkConfigure = struct.Struct('<IB')

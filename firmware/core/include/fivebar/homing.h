@@ -7,7 +7,7 @@
 // holds where it is.  The stop is |current| >= detect_ma with no count change for still_ticks
 // ticks (the current low-pass filtered over 16 ticks: at a low duty one sense count is a few
 // hundred mA of winding current, so single readings scatter by that much), once the joint has
-// moved kHomeMinTravel counts.  There the joint's count becomes stop_count (the offset
+// moved min_travel counts.  There the joint's count becomes stop_count (the offset
 // shifts; the count it read before goes out in the HOMED event), then its setpoint moves to
 // backoff_count at the same speed; then the other joint.  After both: zeroed, HOLD.  The host
 // plans nothing but the arguments (host/fivebar_host/link/homing.py): the stops' angles and
@@ -38,6 +38,7 @@ struct HomeArgs {
   int32_t stop_count[kJoints];
   int32_t backoff_count[kJoints];
   uint16_t max_ticks;
+  uint16_t min_travel;           // counts, not 0 (below)
 };
 
 struct Homing {
@@ -55,10 +56,11 @@ struct Homing {
 
 enum : uint8_t { HOME_SEEK = 1, HOME_BACKOFF = 2 };
 
-// A stop counts only after the joint has moved this far (counts, ~0.9 deg) since its seek
-// began: a joint that cannot move at all (already at its stop, jammed, or the chain held at a
-// singular boundary) is not taken for one at its stop; its homing fails after max_ticks.
-constexpr int32_t kHomeMinTravel = 4;
+// A stop counts only after the joint has moved min_travel counts since its seek began: a
+// joint that cannot move at all (already at its stop, jammed, or the chain held at a singular
+// boundary) is not taken for one at its stop; its homing fails after max_ticks.  An angle of
+// the link (a gearbox's backlash is one), so the host sends it in the encoder's counts: 0.9 deg,
+// 4 counts with the 34:1 gearmotor (host/fivebar_host/link/homing.py).
 
 // Checks the arguments; 0 if good, else the 1-based index of the bad field (BAD_ARGUMENT).
 // (All out of line: inlined into the tick they cost it registers, hence cycles, in every tick.)

@@ -21,7 +21,7 @@ namespace fivebar {
 namespace proto {
 
 // First 4 bytes (big-endian) of SHA-256 of the canonical schema JSON without doc/unit keys.
-constexpr uint32_t SCHEMA_HASH = 0x30BA5262ul;
+constexpr uint32_t SCHEMA_HASH = 0x7DE545DCul;
 constexpr uint16_t MAX_PAYLOAD = 96;   // bytes
 constexpr uint16_t FRAME_OVERHEAD = 4;  // id u8, seq u8, crc16 u16
 constexpr uint16_t MAX_FRAME = 100;   // decoded frame: id, seq, payload, crc
@@ -1158,11 +1158,11 @@ struct Text {
   }
 };
 
-// DISARMED -> HOMING: home both joints, first_joint first: each moves at its step_q16 per tick towards its mechanical stop with its duty held within duty_limit; the stop is |current| >= detect_ma with no count change for still_ticks ticks, after the joint has moved 4 counts; there the joint's count becomes its stop_count, then it moves to its backoff_count while the other joint holds. After both: zeroed, HOLD.
+// DISARMED -> HOMING: home both joints, first_joint first: each moves at its step_q16 per tick towards its mechanical stop with its duty held within duty_limit; the stop is |current| >= detect_ma with no count change for still_ticks ticks, after the joint has moved min_travel counts; there the joint's count becomes its stop_count, then it moves to its backoff_count while the other joint holds. After both: zeroed, HOLD.
 struct Home {
   static constexpr MsgId ID = MsgId::Home;
-  static constexpr uint16_t SIZE = 33;      // payload bytes
-  static constexpr uint16_t MIN_SIZE = 33;
+  static constexpr uint16_t SIZE = 35;      // payload bytes
+  static constexpr uint16_t MIN_SIZE = 35;
   static constexpr bool VARIABLE = false;
   uint8_t first_joint;  // @0 u8 joint homed first (0 or 1); the other follows
   int32_t step_q16[2];  // @1 i32[2] [counts/tick, Q16] setpoint step per tick towards each joint's stop, signed in the count direction (not 0, at most 64 counts/tick)
@@ -1172,12 +1172,13 @@ struct Home {
   int32_t stop_count[2];  // @15 i32[2] [counts] count each joint is given at its stop (the stop's angle through the encoder map)
   int32_t backoff_count[2];  // @23 i32[2] [counts] count each joint backs off to after its stop (new reference), at the same speed
   uint16_t max_ticks;  // @31 u16 [ticks] give up (HOMING_FAILED) if a joint finds no stop within this many ticks of seeking (not 0)
+  uint16_t min_travel;  // @33 u16 [counts] a stop counts only after the joint has moved this far since its seek began, so a joint that cannot move (jammed, or taking up its gearbox's backlash) is not taken for one at its stop (not 0); the host sends 0.9 deg of the link in counts, never under 4
 
   // Writes the payload to out (SIZE bytes of room); returns the bytes written.
   uint16_t encode(uint8_t* out) const {
 #if FIVEBAR_PROTO_RAW_LAYOUT
-    memcpy(out, this, 33);
-    return 33;
+    memcpy(out, this, 35);
+    return 35;
 #else
     detail::put_u8(out + 0, first_joint);
     for (uint8_t i = 0; i < 2; ++i) detail::put_i32(out + 1 + 4 * i, step_q16[i]);
@@ -1187,14 +1188,15 @@ struct Home {
     for (uint8_t i = 0; i < 2; ++i) detail::put_i32(out + 15 + 4 * i, stop_count[i]);
     for (uint8_t i = 0; i < 2; ++i) detail::put_i32(out + 23 + 4 * i, backoff_count[i]);
     detail::put_u16(out + 31, max_ticks);
-    return 33;
+    detail::put_u16(out + 33, min_travel);
+    return 35;
 #endif
   }
   // Decodes a payload of len bytes; false (out untouched) if the length is wrong.
   static bool decode(const uint8_t* in, uint16_t len, Home& out) {
-    if (len != 33) return false;
+    if (len != 35) return false;
 #if FIVEBAR_PROTO_RAW_LAYOUT
-    memcpy(&out, in, 33);
+    memcpy(&out, in, 35);
 #else
     out.first_joint = detail::get_u8(in + 0);
     for (uint8_t i = 0; i < 2; ++i) out.step_q16[i] = detail::get_i32(in + 1 + 4 * i);
@@ -1204,12 +1206,13 @@ struct Home {
     for (uint8_t i = 0; i < 2; ++i) out.stop_count[i] = detail::get_i32(in + 15 + 4 * i);
     for (uint8_t i = 0; i < 2; ++i) out.backoff_count[i] = detail::get_i32(in + 23 + 4 * i);
     out.max_ticks = detail::get_u16(in + 31);
+    out.min_travel = detail::get_u16(in + 33);
 #endif
     return true;
   }
 };
 #if FIVEBAR_PROTO_RAW_LAYOUT
-static_assert(sizeof(Home) == 33, "Home: struct layout is not the wire layout");
+static_assert(sizeof(Home) == 35, "Home: struct layout is not the wire layout");
 #endif
 
 // Baud and telemetry stream. Refused unless the motors are off (DISARMED or FAULT). The device answers the Ack at the old baud, then switches and stores the baud in its EEPROM; the host reconnects at the new one.
@@ -1394,7 +1397,7 @@ inline bool payload_len_ok(uint8_t id, uint16_t len) {
     case 0x84: return len == 46;
     case 0x85: return len == 15;
     case 0x86: return len >= 1 && len <= 61;
-    case 0x0F: return len == 33;
+    case 0x0F: return len == 35;
     case 0x20: return len == 5;
     case 0x21: return len == 2;
     case 0xA0: return len >= 30 && len <= 94;
