@@ -16,6 +16,8 @@
   truth row above the threshold to the first row with the motors off;
 * a stall during a slow motion: joint 0 locked at the peak of a quintic whose peak speed is
   5, 10, 20 or 40 deg/s (3 phases each, bench/bench_stall.py's ``stall_once``), lock to motors off;
+  ``--motor 378:1``: that gearmotor's plant, plan and configuration for this table (the thresholds
+  of the stall rule in its counts; ``stall_table_motor`` names it);
 * THERMAL: in the simulator a locked joint latches STALL (then FOLLOWING_ERROR/ENCODER) within
   20 ticks, long before any winding model could trip, so the figure is the core's own thermal
   model held at the clamp in tests/cpp/test_power.cpp (its printed line, same C++ code);
@@ -26,7 +28,7 @@
 
 A figure that was not measured prints null, and ``null_reasons`` says why.
 
-    python3 bench/bench_power.py [--json] [--cycles 4] [--avr] [--speeds 5,10,20,40] [--phases 3]
+    python3 bench/bench_power.py [--json] [--cycles 4] [--avr] [--speeds 5,10,20,40] [--phases 3] [--motor 378:1]
     fivebar-host bench power --json
 """
 
@@ -51,6 +53,7 @@ from support.power import DRIVER_PEAK_A, FULL_SCALE_A, P, current_error, truth_c
 from fivebar_host.build import ensure_native_build  # noqa: E402
 from fivebar_host.link.client import Device  # noqa: E402
 from fivebar_host.link.clock import SimClock  # noqa: E402
+from fivebar_host.errors import InputError  # noqa: E402
 from fivebar_host.link.config import DeviceConfig  # noqa: E402
 from fivebar_host.link.session import run_session, session_plan  # noqa: E402
 from fivebar_host.link.sim import NativeSim  # noqa: E402
@@ -161,21 +164,24 @@ def overcurrent() -> dict[str, Any]:
             "overcurrent_threshold_A": PEAK_THRESHOLD_A}
 
 
-def slow_stall(speeds_deg_s: tuple[float, ...], phases: int) -> dict[str, Any]:
+def slow_stall(speeds_deg_s: tuple[float, ...], phases: int, motor: str | None = None) -> dict[str, Any]:
     """Joint 0 locked at the peak of a quintic (half 1.5 s, 0.75 s from 30 deg/s) whose peak speed
     is each of ``speeds_deg_s``, at ``phases`` tick offsets (0, 3, 6...) from the peak; lock to
-    motors off in ms, the worst phase per speed."""
+    motors off in ms, the worst phase per speed.  ``motor``: the plant, plan and configuration of
+    that catalogue gearmotor (bench_stall.for_motor; None: the plant's 34:1)."""
     table = []
     for v in speeds_deg_s:
         half_s = 1.5 if v < 30.0 else 0.75
-        traj = F.quintic_out_and_back(amplitude_deg=-v * half_s / 1.875, half_s=half_s)
+        traj, lines, cpd = bench_stall.for_motor(
+            F.quintic_out_and_back(amplitude_deg=-v * half_s / 1.875, half_s=half_s), motor)
         fixed = FixedTrajectory.from_plan(traj)
         runs = []
         for off in range(phases):
             with tempfile.TemporaryDirectory() as d:
-                runs.append(bench_stall.stall_once(Path(d), fixed, traj, off * 3, DeviceConfig().ferr_limit_deg, None))
+                runs.append(bench_stall.stall_once(Path(d), fixed, traj, off * 3, DeviceConfig().ferr_limit_deg, None,
+                                                   lines))
         offs = [r["motors_off_ms"] for r in runs]
-        table.append({"deg_s": round(runs[0]["speed_counts_per_tick"] * 1000 / F.COUNTS_PER_DEG, 2),
+        table.append({"deg_s": round(runs[0]["speed_counts_per_tick"] * 1000 / cpd, 2),
                       "motors_off_ms": offs, "worst_ms": None if None in offs else max(offs),
                       "faults": sorted({",".join(r["fault"]) for r in runs})})
     ten = [r for r, v in zip(table, speeds_deg_s) if v == 10.0]
@@ -261,7 +267,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="peak speeds of the stall table, deg/s (default 5,10,20,40)")
     ap.add_argument("--phases", type=int, default=3, help="stall phases per speed (default 3)")
     ap.add_argument("--avr", action="store_true", help="also the Uno's cpu_load_running (bench_avr.run, slow)")
+    ap.add_argument("--motor", default=None,
+                    help="gearmotor of the stall table (plant, plan and configuration in its counts), "
+                         "e.g. 378:1; default the plant's 34:1 (the other figures are always the plant's)")
     args = ap.parse_args(argv)
+    if args.motor is not None:
+        try:
+            bench_stall.for_motor(F.quintic_out_and_back(), args.motor)
+        except InputError as exc:
+            print(f"bench_power: {exc}", file=sys.stderr)
+            return 2
     if args.cycles < 1 or args.phases < 1:
         print("bench_power: --cycles and --phases must be at least 1", file=sys.stderr)
         return 2
@@ -299,7 +314,8 @@ def main(argv: list[str] | None = None) -> int:
     if out["overcurrent_reaction_ticks"] is None:
         reasons["overcurrent_reaction_ticks"] = ("the current never exceeded the threshold or the motors "
                                                  "stayed on in the scenario")
-    out.update(slow_stall(speeds, args.phases))
+    out["stall_table_motor"] = args.motor or "34:1"
+    out.update(slow_stall(speeds, args.phases, args.motor))
     if out["slow_stall_reaction_ms"] is None:
         reasons["slow_stall_reaction_ms"] = ("10 deg/s not in --speeds" if 10.0 not in speeds
                                              else "the motors stayed on for 0.3 s after the lock")

@@ -108,7 +108,7 @@ def test_short_run_stall_table_has_each_requested_speed(short_run) -> None:
         assert r["worst_ms"] is None or _is_number(r["worst_ms"])
 
 
-@pytest.mark.parametrize("args", [["--speeds", "fast"], ["--speeds", "0"], ["--cycles", "0"]])
+@pytest.mark.parametrize("args", [["--speeds", "fast"], ["--speeds", "0"], ["--cycles", "0"], ["--motor", "60:1"]])
 def test_bad_arguments_are_one_line_and_exit_2(args) -> None:
     proc = subprocess.run([sys.executable, str(BENCH), *args], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc
