@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 import test_fault_injection as F
+from fivebar_host.errors import InputError
 from fivebar_host.link.client import DeviceFault
 from fivebar_host.link.config import DeviceConfig
 from fivebar_host.link.fullmotion import run_in_sim
@@ -29,6 +30,17 @@ from fivebar_host.planning.fixedpoint import FixedTrajectory
 from fivebar_host.planning.planner import plan
 
 STICKY = {"motor_coulomb_fraction": 0.8}   # the end pose's stick lasts longer (module docstring)
+
+
+def test_thresholds_the_firmware_cannot_take_are_one_line_errors() -> None:
+    # 499:1: 66.5 counts/deg; 2 deg of travel is 133 counts (the firmware takes 1..127)
+    with pytest.raises(InputError, match="stall_travel_deg 2 = 133 counts .* at most 127"):
+        DeviceConfig(stall_travel_deg=2.0).for_motor("499:1").to_fields()
+    with pytest.raises(InputError, match="hold_error_deg 4 = 266 counts .* at most 255"):
+        DeviceConfig(hold_error_deg=4.0).for_motor("499:1").to_fields()
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InputError, match="stall_travel_deg must be finite and > 0"):
+            DeviceConfig(stall_travel_deg=bad).validate()
 
 
 @pytest.fixture(scope="module")

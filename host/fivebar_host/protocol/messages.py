@@ -429,8 +429,8 @@ class Configure:
         heartbeat_timeout_ms: @68 u16 [ms] - host heartbeat watchdog while armed (0 = protocol default)
         start_tolerance: @70 u16 [counts] - Arm/Start need |pos - first setpoint| <= this
         gravity_ff: @72 u8 [0/1] - enable the gravity feed-forward of the segments
-        stall_travel: @73 u8[2] [counts] - stall rule: setpoint travel without a count change, and the rounded error on that side, that trip FOLLOWING_ERROR + ENCODER while |duty| > 400; 1..127 (else BAD_ARGUMENT); the host sends 0.66 deg of the link in counts, never under 3; firmware default 3
-        hold_error: @75 u8[2] [counts] - hold rule: |error| above this after 150 ticks without a count change while |duty| > 400 trips ENCODER; 1..255 (0: BAD_ARGUMENT); the host sends 1.8 deg of the link in counts, never under 8; firmware default 8
+        stall_travel: @73 u8[2] [counts] - stall rule: setpoint travel without a count change, and the rounded error on that side, that trip FOLLOWING_ERROR + ENCODER while abs(duty) > 400; 1..127 (else BAD_ARGUMENT); the host sends 0.66 deg of the link in counts, never under 3; firmware default 3
+        hold_error: @75 u8[2] [counts] - hold rule: abs(error) above this after 150 ticks without a count change while abs(duty) > 400 trips ENCODER; 1..255 (0: BAD_ARGUMENT); the host sends 1.8 deg of the link in counts, never under 8; firmware default 8
     """
 
     ID: ClassVar[int] = 0x02
@@ -457,8 +457,8 @@ class Configure:
         FieldInfo('heartbeat_timeout_ms', 'u16', 'u16', 1, False, 68, 2, "ms", "host heartbeat watchdog while armed (0 = protocol default)", ''),
         FieldInfo('start_tolerance', 'u16', 'u16', 1, False, 70, 2, "counts", "Arm/Start need |pos - first setpoint| <= this", ''),
         FieldInfo('gravity_ff', 'u8', 'u8', 1, False, 72, 1, "0/1", "enable the gravity feed-forward of the segments", ''),
-        FieldInfo('stall_travel', 'u8[2]', 'u8', 2, True, 73, 2, "counts", "stall rule: setpoint travel without a count change, and the rounded error on that side, that trip FOLLOWING_ERROR + ENCODER while |duty| > 400; 1..127 (else BAD_ARGUMENT); the host sends 0.66 deg of the link in counts, never under 3; firmware default 3", ''),
-        FieldInfo('hold_error', 'u8[2]', 'u8', 2, True, 75, 2, "counts", "hold rule: |error| above this after 150 ticks without a count change while |duty| > 400 trips ENCODER; 1..255 (0: BAD_ARGUMENT); the host sends 1.8 deg of the link in counts, never under 8; firmware default 8", ''),
+        FieldInfo('stall_travel', 'u8[2]', 'u8', 2, True, 73, 2, "counts", "stall rule: setpoint travel without a count change, and the rounded error on that side, that trip FOLLOWING_ERROR + ENCODER while abs(duty) > 400; 1..127 (else BAD_ARGUMENT); the host sends 0.66 deg of the link in counts, never under 3; firmware default 3", ''),
+        FieldInfo('hold_error', 'u8[2]', 'u8', 2, True, 75, 2, "counts", "hold rule: abs(error) above this after 150 ticks without a count change while abs(duty) > 400 trips ENCODER; 1..255 (0: BAD_ARGUMENT); the host sends 1.8 deg of the link in counts, never under 8; firmware default 8", ''),
     )
     DTYPE: ClassVar[np.dtype | None] = np.dtype([('kp', '<i2', (2,)), ('ki', '<i2', (2,)), ('kd', '<u2', (2,)), ('kff', '<u2', (2,)), ('i_limit', '<i4', (2,)), ('pwm_limit', '<i2', (2,)), ('soft_min', '<i4', (2,)), ('soft_max', '<i4', (2,)), ('vel_limit', '<u2', (2,)), ('ferr_limit', '<u2', (2,)), ('enc_sign', 'i1', (2,)), ('motor_sign', 'i1', (2,)), ('zero_offset', '<i4', (2,)), ('counts_per_rev_milli', '<u4'), ('heartbeat_timeout_ms', '<u2'), ('start_tolerance', '<u2'), ('gravity_ff', 'u1'), ('stall_travel', 'u1', (2,)), ('hold_error', 'u1', (2,))])
 

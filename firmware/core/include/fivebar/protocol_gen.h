@@ -475,8 +475,8 @@ struct Configure {
   uint16_t heartbeat_timeout_ms;  // @68 u16 [ms] host heartbeat watchdog while armed (0 = protocol default)
   uint16_t start_tolerance;  // @70 u16 [counts] Arm/Start need |pos - first setpoint| <= this
   uint8_t gravity_ff;  // @72 u8 [0/1] enable the gravity feed-forward of the segments
-  uint8_t stall_travel[2];  // @73 u8[2] [counts] stall rule: setpoint travel without a count change, and the rounded error on that side, that trip FOLLOWING_ERROR + ENCODER while |duty| > 400; 1..127 (else BAD_ARGUMENT); the host sends 0.66 deg of the link in counts, never under 3; firmware default 3
-  uint8_t hold_error[2];  // @75 u8[2] [counts] hold rule: |error| above this after 150 ticks without a count change while |duty| > 400 trips ENCODER; 1..255 (0: BAD_ARGUMENT); the host sends 1.8 deg of the link in counts, never under 8; firmware default 8
+  uint8_t stall_travel[2];  // @73 u8[2] [counts] stall rule: setpoint travel without a count change, and the rounded error on that side, that trip FOLLOWING_ERROR + ENCODER while abs(duty) > 400; 1..127 (else BAD_ARGUMENT); the host sends 0.66 deg of the link in counts, never under 3; firmware default 3
+  uint8_t hold_error[2];  // @75 u8[2] [counts] hold rule: abs(error) above this after 150 ticks without a count change while abs(duty) > 400 trips ENCODER; 1..255 (0: BAD_ARGUMENT); the host sends 1.8 deg of the link in counts, never under 8; firmware default 8
 
   // Writes the payload to out (SIZE bytes of room); returns the bytes written.
   uint16_t encode(uint8_t* out) const {
