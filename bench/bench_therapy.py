@@ -5,9 +5,10 @@
     python3 bench/bench_therapy.py --only progress --sessions 1000
     python3 bench/bench_therapy.py --only kill --repeats 3      # SQLite and PostgreSQL
 
-* ``session``: ``fivebar-host session run --sim`` of a program with three blocks of
+* ``session``: ``fivebar-host session run --sim --motor auto`` of a program with three blocks of
   ``minutes / 3`` each (10-s cycles at 0.3, 0.35, 0.4 of the ROM, 30-s rests) on the lockstep
-  simulator: wall time, status, running ticks, log size, the summary metrics.
+  simulator with the plant's default finger and the smallest gear ratio that passes the sizing
+  of every block: wall time, status, motor, running ticks, log size, the summary metrics.
 * ``progress``: a database with ``sessions`` rows of one patient (one a day, metrics varying),
   then ``fivebar-host progress`` in a fresh process (what a user waits for: start-up, query,
   plots, page) and :func:`write_progress` in this one.
@@ -52,33 +53,32 @@ def _cli_json(*args: str) -> dict:
 
 
 def bench_session(minutes: float, work: Path, amplitudes: list[float], cycle_s: float,
-                  extra: list[str], finger_k: float | None = None) -> dict:
+                  extra: list[str], finger_k: float | None = None, motor: str = "auto") -> dict:
+    """``fivebar-host session run --sim --motor MOTOR`` of a program of ``minutes`` of motion in
+    ``len(amplitudes)`` blocks; the patient gets ``--stiffness-n-per-mm finger_k`` if given (the
+    sizing and the simulated finger use it), else the plant's default finger."""
     db = str(work / "session.sqlite")
     reps = max(1, int(round(minutes * 60.0 / len(amplitudes) / cycle_s)))
     prog = work / "long.toml"
     prog.write_text("name = 'long'\n" + "".join(
         f"[[block]]\namplitude = {a}\ncycle_s = {cycle_s}\nrepetitions = {reps}\nrest_s = 30.0\n" for a in amplitudes))
-    _cli_json(*PATIENT, "--db", db)
+    stiff = [] if finger_k is None else ["--stiffness-n-per-mm", str(finger_k)]
+    _cli_json(*PATIENT, *stiff, "--db", db)
     _cli_json("program", "add", str(prog), "--db", db)
     t0 = time.monotonic()
-    if finger_k is None:
-        r = _cli_json("session", "run", "--patient", "B001", "--program", "long", "--sim", "--db", db, *extra)
-    else:   # the library under the command, with the simulated finger's stiffness set first
-        from fivebar_host.link.client import Device
-        from fivebar_host.link.clock import SimClock
-        from fivebar_host.link.sim import NativeSim
-        from fivebar_host.therapy.db import open_database
-        from fivebar_host.therapy.runs import run_program_session
-
-        with open_database(db) as d, NativeSim(lockstep=True) as sim, Device(sim.port, SimClock(sim)) as dev:
-            sim.set("finger_k_N_per_mm", finger_k)
-            r = run_program_session(d, "B001", "long", dev).to_dict()
+    r = _cli_json("session", "run", "--patient", "B001", "--program", "long", "--sim", "--motor", motor,
+                  "--db", db, *extra)
     wall = time.monotonic() - t0
+    if "status" not in r:
+        raise SystemExit(f"session run refused: {r}")
+    blocks = r["metrics"]["blocks"]
     return {"amplitudes": amplitudes, "cycle_s": cycle_s, "options": extra, "finger_k_N_per_mm": finger_k,
+            "motor_asked": motor, "motor": r.get("motor"),
+            "sizing": [b.get("sizing") for b in r["metrics"].get("plan", {}).get("blocks", [])],
             "motion_s": len(amplitudes) * reps * cycle_s, "rests_s": 30.0 * (len(amplitudes) - 1),
             "wall_s": round(wall, 1), "status": r["status"], "force_mean_n": r["force_mean_n"],
-            "blocks": [{k: b.get(k) for k in ("amplitude", "ticks", "faulted", "tracking_rms_mm",
-                                              "effort_rms_duty", "force_mean_n")} for b in r["metrics"]["blocks"]],
+            "blocks": [{k: b.get(k) for k in ("amplitude", "ticks", "faulted", "fault", "tracking_rms_mm",
+                                              "effort_rms_duty", "current_rms_mA", "force_mean_n")} for b in blocks],
             "running_ticks": r["metrics"]["running_ticks"], "log_mb": round(Path(r["log_path"]).stat().st_size / 1e6, 1),
             "rom_pip_deg": r["rom_pip_deg"], "tracking_rms_mm": r["tracking_rms_mm"],
             "effort_rms_duty": r["effort_rms_duty"], "zeta_rms_deg": r["zeta_rms_deg"],
@@ -184,7 +184,9 @@ def main() -> int:
     ap.add_argument("--cycle-s", type=float, default=10.0, help="the long session's cycle (default 10 s)")
     ap.add_argument("--session-args", default="", help="extra 'session run' options, e.g. '--pwm-limit-duty 1 --allow-full-duty'")
     ap.add_argument("--finger-k", type=float, default=None, metavar="N_PER_MM",
-                    help="set the simulated finger's stiffness first (default: the plant's 0.05)")
+                    help="the patient's finger stiffness (patient add --stiffness-n-per-mm; default: the plant's 0.05)")
+    ap.add_argument("--motor", default="auto", help="the session's gearmotor (default auto: the smallest ratio "
+                                                     "that passes the sizing of every block)")
     ap.add_argument("--sessions", type=int, default=1000, help="rows for the progress timing (default 1000)")
     ap.add_argument("--repeats", type=int, default=3, help="kill -9 runs per backend (default 3)")
     ap.add_argument("--kill-after", type=float, default=3.0, metavar="S", help="seconds into the session (default 3)")
@@ -200,7 +202,7 @@ def main() -> int:
             res["kill"] = bench_kill(args.repeats, args.kill_after, work)
         if "session" in which:
             res["session"] = bench_session(args.minutes, work, [float(a) for a in args.amplitudes.split(",")],
-                                           args.cycle_s, args.session_args.split(), args.finger_k)
+                                           args.cycle_s, args.session_args.split(), args.finger_k, args.motor)
     if args.json:
         print(json.dumps(res, indent=2))
     else:

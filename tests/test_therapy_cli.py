@@ -193,7 +193,7 @@ def test_lockstep_session_progression_and_the_page(env, capsys):
     out = env / "progress"
     pg = ok_json(capsys, "progress", "--patient", "P001", "--out", str(out))
     assert pg["sessions"] == 2 and pg["counts"]["completed"] == 1 and pg["counts"]["faulted"] == 1
-    assert (out / "progress.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    _check_progress_svg(out / "progress.svg", [r1, r2])
     md = (out / "progress.md").read_text()
     table = [ln for ln in md.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
     assert [ln.split(" | ")[0] for ln in table] == [f"| {r1['id']}", f"| {r2['id']}"]
@@ -320,6 +320,19 @@ def test_a_plan_past_the_motor_ratings_is_refused_before_any_row(env, capsys):
     (["progress", "--patient", "P001"], "--out"),
     (["patient", "list", "--db", "mysql://u@h/d"], "unsupported backend"),
     (["patient", "list", "--db", "junk.sqlite"], "not a database"),
+    (["session", "run", "--patient", "P001", "--program", "short", "--sim", "--motor", "33:1"], "unknown motor"),
+    (["session", "run", "--patient", "P001", "--program", "short", "--sim", "--motor", ""], "unknown motor"),
+    (["session", "run", "--patient", "P001", "--program", "short", "--port", "x", "--motor", "auto"],
+     "--motor auto picks a gearmotor for the simulator"),
+    (["patient", "show", "P001", "--program", "short", "--motor", "1:1"], "unknown motor"),
+    (["patient", "add", "P2", "--hand", "left", "--finger", "ring", "--phalanges", "50,30,20",
+      "--mcp", "0,20", "--pip", "0,95", "--stiffness-n-per-mm", "-0.01"], "finger stiffness must be in [0, 10]"),
+    (["patient", "add", "P2", "--hand", "left", "--finger", "ring", "--phalanges", "50,30,20",
+      "--mcp", "0,20", "--pip", "0,95", "--stiffness-n-per-mm", "11"], "finger stiffness must be in [0, 10]"),
+    (["patient", "add", "P2", "--hand", "left", "--finger", "ring", "--phalanges", "50,30,20",
+      "--mcp", "0,20", "--pip", "0,95", "--stiffness-n-per-mm", "nan"], "not a finite number"),
+    (["patient", "add", "P2", "--hand", "left", "--finger", "ring", "--phalanges", "50,30,20",
+      "--mcp", "0,20", "--pip", "0,95", "--stiffness-n-per-mm", "stiff"], "--stiffness-n-per-mm"),
 ])
 def test_bad_input_is_one_line(env, capsys, monkeypatch, template_db, args, contains):
     monkeypatch.chdir(env)
@@ -434,3 +447,151 @@ def test_the_largest_hand_s_plan_that_passes_the_sizing_runs_without_a_fault(env
     assert [x["ticks"] for x in r["metrics"]["blocks"]] == [10000]           # 10 s at 1 kHz
     # the finger reaches the block's amplitude: within 5 % of 0.3 of the PIP ROM
     assert r["rom_pip_deg"] == pytest.approx(0.3 * 100.0, rel=0.05)
+
+
+def _check_progress_svg(path: Path, rows: list[dict]) -> None:
+    """The progress plot: one panel per metric (ROM, tracking, effort, fingertip force, zeta),
+    each with a marker per session that measured it, in the status's colour group."""
+    import xml.etree.ElementTree as ET
+
+    ns = {"s": "http://www.w3.org/2000/svg"}
+    root = ET.parse(path).getroot()
+    panels = {g.get("data-key"): g for g in root.iter("{http://www.w3.org/2000/svg}g") if g.get("class") == "panel"}
+    assert list(panels) == ["rom_mcp_deg", "rom_pip_deg", "tracking_rms_mm", "effort_rms_duty",
+                            "force_mean_n", "zeta_rms_deg"]
+    for key, g in panels.items():
+        points = {p.get("data-status"): p.get("d").count("h0") for p in g.findall("s:path", ns)
+                  if p.get("class") == "points"}
+        expected: dict[str, int] = {}
+        for r in rows:
+            if r.get(key) is not None:
+                expected[r["status"]] = expected.get(r["status"], 0) + 1
+        assert points == expected, (key, points, expected)
+
+
+def test_progress_plot_places_each_session_by_its_value(tmp_path):
+    """The SVG plot's marker heights follow the values (a larger value is higher up, equal ones
+    level) and their x follows the days; the ticks are round numbers covering the data."""
+    import datetime as dt
+    import re
+
+    from fivebar_host.therapy.progress import SERIES, nice_ticks, plot_svg
+
+    t0 = dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc)
+    force = [1.0, 3.0, 2.0, 2.0]
+    rows = [{"id": i, "started_at": t0 + dt.timedelta(days=d), "status": "completed", "program": "p",
+             "amplitude_scale": 1.0, **{k: None for k in SERIES}, "force_mean_n": f}
+            for i, (d, f) in enumerate(zip([0, 1, 3, 7], force))]
+    svg = plot_svg(rows, "P9")
+    g = svg[svg.index("data-key='force_mean_n'"):]
+    d = re.search(r"class='points' data-status='completed' d='([^']*)'", g).group(1)
+    xy = [tuple(map(float, m)) for m in re.findall(r"M([\d.]+) ([\d.]+)h0", d)]
+    assert len(xy) == 4
+    xs, ys = zip(*xy)
+    assert xs[0] < xs[1] < xs[2] < xs[3]
+    # equal spacing in days -> equal spacing in x: day 1 -> 3 is twice day 0 -> 1 (0.1 px rounding)
+    assert (xs[2] - xs[1]) == pytest.approx(2 * (xs[1] - xs[0]), abs=0.2)
+    assert ys[1] < ys[2] == ys[3] < ys[0]          # SVG y grows downwards
+    assert "not measured" in svg[svg.index("data-key='zeta_rms_deg'"):]
+    for lo, hi in [(0.0, 7.0), (1.0, 3.0), (0.31, 0.34), (15.0, 17.0), (-2.5, 40.0), (5.0, 5.0)]:
+        t = nice_ticks(lo, hi)
+        assert t[0] <= lo and t[-1] >= hi and 2 <= len(t) <= 11, (lo, hi, t)
+        step = t[1] - t[0]
+        mant = step / 10 ** __import__("math").floor(__import__("math").log10(step))
+        assert min(abs(mant - m) for m in (1, 2, 5, 10)) < 1e-9, (lo, hi, t)
+
+
+def test_the_session_runs_on_the_motor_asked_for_and_the_plant_is_that_motor(env, capsys):
+    """A block past the 34:1 gearmotor's continuous rating (P001 at 0.4 of the ROM on a 6-s cycle)
+    is refused on the default motor; ``--motor auto`` takes the smallest ratio that passes the
+    sizing of both blocks (75:1 by the catalogue's sizing, checked here against size_plan), and the
+    simulated plant is that motor: the encoder maps agree (the finger reaches the amplitude) and
+    theta1's measured RMS current is the 75:1's prediction rather than the 34:1's."""
+    from fivebar_host.link.config import sizing_limits
+    from fivebar_host.planning.sizing import size_plan
+    from fivebar_host.therapy.db import open_database
+    from fivebar_host.therapy.finger import patient_plan
+    from fivebar_host.therapy.patients import get_patient
+    from fivebar_host.therapy.programs import get_program, program_spec
+
+    assert cli(capsys, *ADD_P001)[0] == 0
+    (env / "w.toml").write_text("name = 'w'\n[[block]]\namplitude = 0.4\ncycle_s = 6.0\nrepetitions = 1\n"
+                                "rest_s = 0.5\n[[block]]\namplitude = 0.25\ncycle_s = 6.0\nrepetitions = 1\n")
+    assert cli(capsys, "program", "add", str(env / "w.toml"))[0] == 0
+    one_line_error(capsys, "session", "run", "--patient", "P001", "--program", "w", "--sim",
+                   contains="block 1: patient P001")
+    with open_database() as db:
+        patient = get_patient(db, "P001")
+        plans = [patient_plan(patient, b) for b in program_spec(get_program(db, "w")).blocks]
+    lim = sizing_limits()
+    passing = [{a["motor"] for a in size_plan(p, **lim)["alternatives"] if a["verdict"] == "ok"} for p in plans]
+    from fivebar_host.mechanism.motors import motor_names
+
+    expected = next(n for n in motor_names() if all(n in ok for ok in passing))
+    assert expected == "75:1"
+    shown = ok_json(capsys, "patient", "show", "P001", "--program", "w", "--motor", "auto")["check"]
+    assert shown["motor"] == expected and all(b["ok"] and b["motor"] == expected for b in shown["blocks"])
+    r = ok_json(capsys, "session", "run", "--patient", "P001", "--program", "w", "--sim", "--motor", "auto")
+    assert r["status"] == "completed" and r["motor"] == expected and r["metrics"]["plan"]["motor"] == expected
+    assert [b["ticks"] for b in r["metrics"]["blocks"]] == [6000, 6000]
+    # the encoder map of the configuration is the plant's: the reach is the amplitude (5 %, as above)
+    assert r["rom_pip_deg"] == pytest.approx(0.4 * 95.0, rel=0.05)
+    meas = r["metrics"]["blocks"][0]["current_rms_mA"][0] / 1000.0
+    pred = {m: size_plan(plans[0], motor=m, **lim)["joints"][0]["rms_current_A"] for m in ("34:1", expected)}
+    assert abs(meas - pred[expected]) < abs(meas - pred["34:1"]), (meas, pred)
+    # an explicit name works the same way, and the log's configuration has the motor's counts
+    r2 = ok_json(capsys, "session", "run", "--patient", "P001", "--program", "w", "--sim", "--motor", "227.1")
+    assert r2["status"] == "completed" and r2["motor"] == "227.1:1"
+    assert r2["rom_pip_deg"] == pytest.approx(0.4 * 1.05 * 95.0, rel=0.05)    # +5 % after session 1
+
+
+def test_the_patient_s_finger_stiffness_sizes_and_loads_the_plan(env, capsys):
+    """A soft finger (0.01 N/mm) at 0.4 of its ROM passes the 34:1's sizing that the default
+    finger (0.05 N/mm) fails; a stiff one (0.2 N/mm) fails it even at 0.25.  The simulated finger
+    is the patient's: theta1's measured RMS current is the sizing's prediction for 0.01 N/mm
+    rather than for the default finger."""
+    from fivebar_host.link.config import sizing_limits
+    from fivebar_host.planning.sizing import size_plan
+    from fivebar_host.therapy.db import open_database
+    from fivebar_host.therapy.finger import patient_plan
+    from fivebar_host.therapy.patients import get_patient
+    from fivebar_host.therapy.programs import get_program, program_spec
+
+    for name, k in (("SOFT", "0.01"), ("STIFF", "0.2")):
+        code, out, err = cli(capsys, "patient", "add", name, *ADD_P001[3:13], "--stiffness-n-per-mm", k)
+        assert code == 0 and f"finger {k} N/mm" in out, err
+    assert cli(capsys, *ADD_P001)[0] == 0
+    (env / "w.toml").write_text("name = 'w'\n[[block]]\namplitude = 0.4\ncycle_s = 6.0\nrepetitions = 1\n"
+                                "rest_s = 0.5\n[[block]]\namplitude = 0.25\ncycle_s = 6.0\nrepetitions = 1\n")
+    assert cli(capsys, "program", "add", str(env / "w.toml"))[0] == 0
+    ok = {n: [b["ok"] for b in ok_json(capsys, "patient", "show", n, "--program", "w")["check"]["blocks"]]
+          for n in ("SOFT", "P001", "STIFF")}
+    assert ok == {"SOFT": [True, True], "P001": [False, True], "STIFF": [False, False]}
+    shown = ok_json(capsys, "patient", "show", "STIFF", "--program", "w")["check"]["blocks"]
+    assert "(finger 0.2 N/mm)" in shown[1]["reason"]
+    assert ok_json(capsys, "patient", "list")["patients"][1]["finger_k_n_per_mm"] == 0.01   # by pseudonym
+    r = ok_json(capsys, "session", "run", "--patient", "SOFT", "--program", "w", "--sim")
+    assert r["status"] == "completed" and r["motor"] == "34:1"
+    assert r["metrics"]["plan"]["finger_k_N_per_mm"] == 0.01
+    with open_database() as db:
+        p = patient_plan(get_patient(db, "SOFT"), program_spec(get_program(db, "w")).blocks[0])
+    lim = sizing_limits()
+    pred = {k: size_plan(p, finger_k_N_per_mm=k, **lim)["joints"][0]["rms_current_A"] for k in (0.01, 0.05)}
+    meas = r["metrics"]["blocks"][0]["current_rms_mA"][0] / 1000.0
+    assert abs(meas - pred[0.01]) < abs(meas - pred[0.05]), (meas, pred)
+
+
+def test_the_console_imports_no_private_name_of_the_therapy_package():
+    """The console uses the therapy package's public API (block_metrics, not a private helper)."""
+    import ast
+
+    from fivebar_host.therapy import runs
+
+    src = Path(runs.__file__).resolve().parents[1] / "console"
+    private = []
+    for f in sorted(src.glob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("therapy"):
+                private += [f"{f.name}: {a.name}" for a in node.names if a.name.startswith("_")]
+    assert private == []
+    assert "block_metrics" in runs.__all__ and runs.block_metrics.__doc__

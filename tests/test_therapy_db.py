@@ -112,12 +112,43 @@ def test_migration_from_the_previous_schema_keeps_and_fills_the_data(db_url):
         assert [p.notes for p in list_patients(db)] == ["from v1"]
 
 
+def test_migration_from_0002_adds_the_optional_finger_stiffness(db_url):
+    """0002 -> 0003: a patient written by the 0002 schema keeps its row with no stiffness (None:
+    the plant's default is used); a new patient stores its own; down to 0002 drops the column and
+    keeps the rows."""
+    from fivebar_host.therapy.db import Database
+
+    db = Database(resolve_url(db_url))
+    try:
+        assert db.upgrade("0002") == "0002"
+        assert "finger_k_n_per_mm" not in db.tables()["patients"]
+        with db.engine.begin() as conn:
+            conn.execute(text(
+                "INSERT INTO patients (pseudonym, hand, finger, proximal_mm, middle_mm, distal_mm, "
+                "mcp_ext_deg, mcp_flex_deg, pip_ext_deg, pip_flex_deg, notes, created_at) VALUES "
+                "('OLD2', 'left', 'index', 45, 26, 18, 0, 30, 5, 90, 'from v2', '2026-01-05 10:00:00')"))
+        assert db.upgrade() == HEAD == "0003"
+        assert "finger_k_n_per_mm" in db.tables()["patients"]
+    finally:
+        db.close()
+    with open_database(db_url) as db:
+        import dataclasses
+
+        add_patient(db, dataclasses.replace(P001, finger_k_n_per_mm=0.02))
+        assert {p.pseudonym: p.finger_k_n_per_mm for p in list_patients(db)} == {"OLD2": None, "P001": 0.02}
+        assert db.downgrade("0002") == "0002"
+        assert "finger_k_n_per_mm" not in db.tables()["patients"]
+        with db.engine.connect() as conn:
+            names = conn.execute(text("SELECT pseudonym FROM patients ORDER BY pseudonym")).scalars().all()
+        assert names == ["OLD2", "P001"]
+
+
 def test_an_old_schema_is_refused_without_upgrade(tmp_path):
     from fivebar_host.therapy.db import Database
 
     with Database(resolve_url(tmp_path / "t.sqlite")) as db:
         db.upgrade("0001")
-    with pytest.raises(DatabaseError, match=r"schema revision 0001, this version needs 0002"):
+    with pytest.raises(DatabaseError, match=rf"schema revision 0001, this version needs {HEAD}"):
         open_database(tmp_path / "t.sqlite", upgrade=False)
 
 

@@ -39,6 +39,31 @@ def _heartbeat_ms(text: str) -> int:
     return value
 
 
+def _motor_name(text: str) -> str:
+    """argparse type: a catalogue gearmotor ('227.1:1', '75') or 'auto'; its canonical name."""
+    from ..mechanism.motors import motor
+
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return motor(text).name
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _stiffness(text: str) -> float:
+    """argparse type: a finger stiffness, N/mm (finite; the range is checked with the patient)."""
+    from ._common import finite_float
+
+    return finite_float(text)
+
+
+MOTOR_HELP = ("the device's gearmotor, a Pololu 25D HP 6 V ratio as in 'design check --motor' (e.g. 34:1, "
+              "227.1:1): the sizing check, the encoder map, the configuration and, with --sim, the simulated "
+              "plant use it (default 34:1, the paper's device); 'auto' (--sim only): the smallest ratio that "
+              "passes the sizing of every block")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--db", metavar="URL|PATH", help=DB_HELP)
     add_json_flag(p)
@@ -82,6 +107,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--pip", required=True, type=_floats(2, "--pip"), metavar="EXT,FLEX",
                    help="PIP range of motion: extended and flexed limit, deg of flexion")
     p.add_argument("--notes", default="", help="free text")
+    p.add_argument("--stiffness-n-per-mm", type=_stiffness, default=None, metavar="K",
+                   help="the finger's measured stiffness against the device, N/mm, 0..10 (default: not "
+                        "measured, the simulated plant's 0.05): the sizing check and the simulated finger use it")
     _sub(g, "list", "list the patients", "fivebar-host patient list --json", _patient_list)
     p = _sub(g, "show", "a patient, their sessions and (with --program) the design check of the "
                         "program's blocks on their finger", "fivebar-host patient show P001 --program basic",
@@ -89,6 +117,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("pseudonym")
     p.add_argument("--program", help="check this program's blocks (next session's amplitudes) for the patient")
     p.add_argument("--design", default="paper", help="design name or file (default paper)")
+    p.add_argument("--motor", type=_motor_name, default=None, metavar="NAME", help=MOTOR_HELP.replace(" (--sim only)", ""))
     p = _sub(g, "export", "write every row and every log of a patient to a directory",
              "fivebar-host patient export P001 --out export/P001", _patient_export)
     p.add_argument("pseudonym")
@@ -123,6 +152,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--logs", metavar="DIR", help="directory of the session logs (default: next to a SQLite "
                                                  "database, else the user's data directory)")
     p.add_argument("--design", default="paper", help="design name or file (default paper)")
+    p.add_argument("--motor", type=_motor_name, default=None, metavar="NAME", help=MOTOR_HELP)
     p.add_argument("--gravity-ff", action="store_true", help="enable the gravity feed-forward")
     add_duty_limit_args(p)
     p.add_argument("--heartbeat-timeout-ms", type=_heartbeat_ms, default=100, metavar="MS",
@@ -159,7 +189,8 @@ def register(subparsers: Any) -> None:
 def _patient_line(p: dict[str, Any]) -> str:
     return (f"{p['pseudonym']}: {p['hand']} {p['finger']}, phalanges "
             f"{'/'.join(f'{v:g}' for v in p['phalanx_mm'])} mm, MCP {p['rom_deg']['mcp'][0]:g}..{p['rom_deg']['mcp'][1]:g}, "
-            f"PIP {p['rom_deg']['pip'][0]:g}..{p['rom_deg']['pip'][1]:g} deg")
+            f"PIP {p['rom_deg']['pip'][0]:g}..{p['rom_deg']['pip'][1]:g} deg"
+            + (f", finger {p['finger_k_n_per_mm']:g} N/mm" if p.get("finger_k_n_per_mm") is not None else ""))
 
 
 def _patient_add(args: argparse.Namespace) -> int:
@@ -167,7 +198,7 @@ def _patient_add(args: argparse.Namespace) -> int:
 
     with _open(args) as db:
         row = add_patient(db, PatientInput(args.pseudonym, args.hand, args.finger, args.phalanges,
-                                           args.mcp, args.pip, args.notes))
+                                           args.mcp, args.pip, args.notes, args.stiffness_n_per_mm))
         out = row.to_dict()
     emit(out, args.json, lambda r: "added patient " + _patient_line(r))
     return 0
@@ -210,24 +241,48 @@ def _patient_show(args: argparse.Namespace) -> int:
             import dataclasses
 
             blocks = [dataclasses.replace(b, amplitude=a) for b, (a, _) in zip(spec.blocks, amps)]
-            out["check"] = {"program": prog.name, "design": design.name,
-                            "blocks": [{**c, "why": w} for c, (_, w) in zip(check_blocks(patient, blocks, design), amps)]}
+            motor = _show_motor(patient, blocks, design, args.motor)
+            out["check"] = {"program": prog.name, "design": design.name, "motor": motor or "34:1",
+                            "blocks": [{**c, "why": w} for c, (_, w)
+                                       in zip(check_blocks(patient, blocks, design, motor=motor), amps)]}
 
     def human(r: dict[str, Any]) -> str:
         lines = [_patient_line(r["patient"])] + ["  " + _session_line(s) for s in r["sessions"]]
         if "check" in r:
             c = r["check"]
-            lines.append(f"  program {c['program']} on design {c['design']} (next session):")
+            lines.append(f"  program {c['program']} on design {c['design']}, motor {c['motor']} (next session):")
             for b in c["blocks"]:
                 lines.append(f"    block {b['block']}: amplitude {b['amplitude']:.3g} ({b['why']}), "
                              f"{b['repetitions']} x {b['cycle_s']:g} s: " +
-                             (f"ok, peak {b['peak_speed_deg_s']:.1f} deg/s, {b['peak_accel_deg_s2']:.1f} deg/s^2, "
+                             (f"ok (motor {b['motor']} {b['sizing_verdict']}), peak {b['peak_speed_deg_s']:.1f} deg/s, {b['peak_accel_deg_s2']:.1f} deg/s^2, "
                               f"singularity margin {b['min_singularity_margin_deg']:.1f} deg" if b["ok"]
                               else f"REFUSED: {b['reason']}"))
         return "\n".join(lines)
 
     emit(out, args.json, human)
     return 0
+
+
+def _show_motor(patient: Any, blocks: list[Any], design: Any, motor: str | None) -> str | None:
+    """The motor of ``patient show --motor``: 'auto' is the smallest ratio that passes the sizing of
+    every block that plans (None, the default motor, when no block plans or none passes)."""
+    if motor != "auto":
+        return motor
+    from ..therapy.finger import PathRefused, patient_plan
+    from ..therapy.runs import choose_motor
+
+    planned = []
+    for b in blocks:
+        try:
+            planned.append((b, patient_plan(patient, b, design)))
+        except PathRefused:
+            pass
+    if not planned:
+        return None
+    try:
+        return choose_motor(patient, [b for b, _ in planned], [p for _, p in planned])
+    except PathRefused:
+        return None
 
 
 def _patient_export(args: argparse.Namespace) -> int:
@@ -299,7 +354,6 @@ def _program_show(args: argparse.Namespace) -> int:
 
 def _session_run(args: argparse.Namespace) -> int:
     from ..link.client import Device
-    from ..link.clock import SimClock
     from ..mechanism.design import load_design
     from ..link.config import DeviceConfig
     from ..therapy.runs import plan_session, run_program_session, session_config
@@ -308,20 +362,24 @@ def _session_run(args: argparse.Namespace) -> int:
         if not args.json:
             print(text, file=sys.stderr, flush=True)
 
+    if args.motor == "auto" and not args.sim:
+        raise InputError("--motor auto picks a gearmotor for the simulator (--sim); a device's is fixed: "
+                         "give it with --motor NAME (default 34:1)")
     design = load_design(args.design)
     cfg_kw = {**duty_limit_kwargs(args), "heartbeat_timeout_ms": args.heartbeat_timeout_ms}
     with _open(args) as db:
         # plan (and refuse) before starting a simulator or opening the port
         base = DeviceConfig(gravity_ff=args.gravity_ff, **cfg_kw)
         planned = plan_session(db, args.patient, args.program, design=design, gravity_ff=args.gravity_ff,
-                               config=base)
+                               config=base, motor=args.motor)
         session_config(planned, base)   # its errors now too
         if args.sim:
             from ..build import repo_root
-            from ..link.sim import NativeSim
+            from ..therapy.runs import simulated_device
 
             repo_root("fivebar-host session run --sim")
-            with NativeSim(lockstep=True) as sim, Device(sim.port, SimClock(sim)) as dev:
+            # the simulated plant is the device the sizing checked: its motor, the patient's finger
+            with simulated_device(planned, design) as dev:
                 row = run_program_session(db, args.patient, args.program, dev, design=design,
                                           logs_dir=args.logs, gravity_ff=args.gravity_ff, say=say,
                                           planned=planned, config_kwargs=cfg_kw)
@@ -330,7 +388,7 @@ def _session_run(args: argparse.Namespace) -> int:
                 row = run_program_session(db, args.patient, args.program, dev, design=design,
                                           logs_dir=args.logs, gravity_ff=args.gravity_ff, say=say,
                                           planned=planned, config_kwargs=cfg_kw)
-        out = row.to_dict()
+        out = {**row.to_dict(), "motor": planned.motor}
     out["metrics"] = {k: v for k, v in out["metrics"].items() if k != "recorder"}
     emit(out, args.json, _session_line)
     if out["status"] != "completed":   # stored, with its log; the next session backs off
@@ -386,7 +444,7 @@ def _progress(args: argparse.Namespace) -> int:
     with _open(args) as db:
         out = write_progress(db, args.patient, args.out)
     emit(out, args.json, lambda r: f"progress of {r['patient']}: {r['sessions']} sessions -> {r['html']}, "
-                                   f"{r['markdown']}, {r['png']}")
+                                   f"{r['markdown']}, {r['svg']}")
     return 0
 
 

@@ -30,7 +30,7 @@ from ..therapy.db import Database
 from ..therapy.patients import PatientInput, add_patient, list_patients
 from ..therapy.programs import list_programs, program_spec
 from ..therapy.progress import progress_data
-from ..therapy.runs import PlannedSession, _block_metrics, combine_metrics, plan_session, session_config
+from ..therapy.runs import PlannedSession, block_metrics as _block_metrics, combine_metrics, plan_session, session_config
 from ..therapy.sessions import complete_session, get_session, list_sessions, start_session
 from .controller import Block, Controller, Run
 

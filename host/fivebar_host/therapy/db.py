@@ -39,7 +39,7 @@ BUSY_TIMEOUT_S = 30.0
 #: Environment variable naming the database (URL or SQLite path).
 DB_ENV = "FIVEBAR_DB"
 #: The schema revision this code writes (the newest file in migrations/versions).
-HEAD = "0002"
+HEAD = "0003"
 _MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 _PG_MIGRATION_LOCK = 0x5F1BA7   # any constant: the advisory lock id of "migrating the schema"
 

@@ -43,7 +43,7 @@ from ..planning.planner import Plan, PlanConfig, plan
 from .models import Patient
 from .programs import Block
 
-__all__ = ["PathRefused", "finger_model", "patient_path", "patient_plan", "check_blocks", "check_sizing",
+__all__ = ["PathRefused", "patient_finger_k", "finger_model", "patient_path", "patient_plan", "check_blocks", "check_sizing",
            "via_fractions", "PATH_SAMPLES", "VIA_U", "MAX_SEGMENT_S"]
 
 #: Samples of a patient's path (odd: phase 0.5 is a sample).
@@ -81,6 +81,14 @@ def _check_amplitude(patient: Patient, amplitude: float) -> float:
                           f"(MCP would reach {r['mcp'][1]:.1f} deg, limit {patient.mcp_ext_deg:g}; PIP "
                           f"{r['pip'][1]:.1f} deg, limit {patient.pip_ext_deg:g})")
     return a
+
+
+def patient_finger_k(patient: Patient) -> float | None:
+    """The patient's finger stiffness against the device (N/mm; the spring the plant and the
+    sizing put at the fingertip), or None: not measured, the plant's default
+    (``plant_params.json`` ``finger_k_N_per_mm``)."""
+    k = getattr(patient, "finger_k_n_per_mm", None)
+    return None if k is None else float(k)
 
 
 def finger_model(patient: Patient) -> FingerModel:
@@ -161,7 +169,8 @@ def patient_plan(patient: Patient, block: Block, design: Design = PAPER_DESIGN) 
 def check_sizing(patient: Patient, block: Block, p: Plan, motor: str | None = None,
                  pwm_limit_duty: float | None = None) -> dict[str, Any]:
     """The actuator sizing of the patient's plan ``p`` of ``block`` with gearmotor ``motor``
-    (catalogue name; None: the paper's 34:1) and the firmware's current limit and duty limit
+    (catalogue name; None: the paper's 34:1), the patient's finger stiffness
+    (:func:`patient_finger_k`) and the firmware's current limit and duty limit
     (``pwm_limit_duty``, fraction of the supply; None: the firmware's default).  Returns the
     :func:`~fivebar_host.planning.sizing.size_plan` result; raises :class:`PathRefused` naming
     the joint and the rating exceeded when a joint's verdict is "over" ("marginal" passes)."""
@@ -171,14 +180,16 @@ def check_sizing(patient: Patient, block: Block, p: Plan, motor: str | None = No
     lim = sizing_limits()
     if pwm_limit_duty is not None:
         lim["pwm_limit_duty"] = float(pwm_limit_duty)
-    r = size_plan(p, motor=motor, **lim)
+    k = patient_finger_k(patient)
+    r = size_plan(p, motor=motor, finger_k_N_per_mm=k, **lim)
     for j in r["joints"]:
         over = [c for c in j["checks"] if c["status"] == "over"]
         if over:
             c = max(over, key=lambda c: c["use_pct"])
             raise PathRefused(
                 f"patient {patient.pseudonym}: the plan at amplitude {block.amplitude:g}, cycle "
-                f"{block.cycle_s:g} s exceeds motor {r['motor']['name']}'s rating on joint {j['joint']}: "
+                f"{block.cycle_s:g} s exceeds motor {r['motor']['name']}'s rating on joint {j['joint']}"
+                + (f" (finger {k:g} N/mm)" if k is not None else "") + ": "
                 f"{c['what']} {c['value']:.3g} of {c['limit']:.3g} {c['unit']} ({c['use_pct']:.0f} %)"
                 + (f"; {r['smallest_ratio_that_passes']} would pass" if r["smallest_ratio_that_passes"] else ""))
     return r

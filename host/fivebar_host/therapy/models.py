@@ -56,7 +56,9 @@ class Base(DeclarativeBase):
 class Patient(Base):
     """A patient under a pseudonym: which finger is trained, its measured phalanges and its
     range of motion (flexion positive, degrees; ``*_ext_deg`` the extended, ``*_flex_deg`` the
-    flexed limit of the metacarpophalangeal (MCP) and proximal interphalangeal (PIP) joints)."""
+    flexed limit of the metacarpophalangeal (MCP) and proximal interphalangeal (PIP) joints),
+    and the finger's stiffness against the device (``finger_k_n_per_mm``, N/mm; None: not
+    measured, the plant's default is used)."""
 
     __tablename__ = "patients"
 
@@ -73,6 +75,7 @@ class Patient(Base):
     pip_flex_deg: Mapped[float] = mapped_column(Float, nullable=False)
     notes: Mapped[str] = mapped_column(Text, nullable=False, default="")
     created_at: Mapped[_dt.datetime] = mapped_column(UTCDateTime(), nullable=False, default=utcnow)
+    finger_k_n_per_mm: Mapped[float | None] = mapped_column(Float, nullable=True)
 
     sessions: Mapped[list["TherapySession"]] = relationship(
         back_populates="patient", cascade="all, delete-orphan", passive_deletes=True,
@@ -84,6 +87,7 @@ class Patient(Base):
                 "phalanx_mm": [self.proximal_mm, self.middle_mm, self.distal_mm],
                 "rom_deg": {"mcp": [self.mcp_ext_deg, self.mcp_flex_deg],
                             "pip": [self.pip_ext_deg, self.pip_flex_deg]},
+                "finger_k_n_per_mm": self.finger_k_n_per_mm,
                 "notes": self.notes, "created_at": self.created_at.isoformat()}
 
 

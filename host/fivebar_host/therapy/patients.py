@@ -39,6 +39,9 @@ MCP_RANGE_DEG = (-45.0, 110.0)
 PIP_RANGE_DEG = (-30.0, 130.0)
 #: The smallest range of motion of a joint, deg (a smaller one leaves nothing to exercise).
 MIN_ROM_DEG = 2.0
+#: Accepted finger stiffness, N/mm: 0 (a relaxed finger) up to 10 (200 times the plant's default
+#: of 0.05: beyond any finger; the sizing refuses what a motor cannot drive).
+FINGER_K_RANGE_N_PER_MM = (0.0, 10.0)
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,8 @@ class PatientInput:
     mcp_deg: tuple[float, float]       # (extended limit, flexed limit)
     pip_deg: tuple[float, float]
     notes: str = ""
+    #: the finger's stiffness against the device, N/mm (None: not measured, the plant's default)
+    finger_k_n_per_mm: float | None = None
 
 
 def _finite(what: str, v: Any) -> float:
@@ -93,7 +98,13 @@ def validate_patient(p: PatientInput) -> PatientInput:
         roms.append((ext, flex))
     if not isinstance(p.notes, str):
         raise InputError("notes must be text")
-    return PatientInput(p.pseudonym, hand, finger, (ph[0], ph[1], ph[2]), roms[0], roms[1], p.notes)
+    k = None
+    if p.finger_k_n_per_mm is not None:
+        k = _finite("finger stiffness", p.finger_k_n_per_mm)
+        klo, khi = FINGER_K_RANGE_N_PER_MM
+        if not klo <= k <= khi:
+            raise InputError(f"finger stiffness must be in [{klo:g}, {khi:g}] N/mm, got {k:g}")
+    return PatientInput(p.pseudonym, hand, finger, (ph[0], ph[1], ph[2]), roms[0], roms[1], p.notes, k)
 
 
 def add_patient(db: Database, p: PatientInput) -> Patient:
@@ -102,7 +113,7 @@ def add_patient(db: Database, p: PatientInput) -> Patient:
     row = Patient(pseudonym=v.pseudonym, hand=v.hand, finger=v.finger, proximal_mm=v.phalanx_mm[0],
                   middle_mm=v.phalanx_mm[1], distal_mm=v.phalanx_mm[2], mcp_ext_deg=v.mcp_deg[0],
                   mcp_flex_deg=v.mcp_deg[1], pip_ext_deg=v.pip_deg[0], pip_flex_deg=v.pip_deg[1],
-                  notes=v.notes)
+                  notes=v.notes, finger_k_n_per_mm=v.finger_k_n_per_mm)
     try:
         with db.write() as s:
             if s.scalars(select(Patient.id).where(Patient.pseudonym == v.pseudonym)).first() is not None:

@@ -13,6 +13,7 @@ records (the browser console, a report) does not import the link and analysis la
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -21,7 +22,7 @@ import uuid
 from dataclasses import dataclass
 from types import SimpleNamespace
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -38,15 +39,20 @@ from ..mechanism.kinematics import _forward_raw
 from ..planning.fixedpoint import FixedTrajectory
 from ..protocol import messages as M
 from .db import Database
-from .finger import PathRefused, check_sizing, patient_plan
+from .finger import PathRefused, check_sizing, patient_finger_k, patient_plan
 from .models import Patient, Program, TherapySession
 from .patients import get_patient
 from .programs import Block, ProgramSpec, get_program, program_spec
 from .sessions import (_finite_or_none, _json_default, complete_session, default_logs_dir, get_session,
                        interrupt_session, next_amplitudes, start_session)
 
-__all__ = ["PlannedSession", "plan_session", "device_motor", "session_config", "run_program_session",
-           "combine_metrics", "recover_session_log"]
+__all__ = ["PlannedSession", "plan_session", "device_motor", "choose_motor", "AUTO_MOTOR", "session_config",
+           "sim_plant_overrides", "simulated_device", "run_program_session", "block_metrics", "combine_metrics",
+           "recover_session_log"]
+
+#: ``plan_session(motor=AUTO_MOTOR)``: the smallest gear ratio of the catalogue whose sizing is
+#: "ok" on every block (as ``fivebar-host demo`` picks it); only for a simulated device.
+AUTO_MOTOR = "auto"
 
 #: A session log's records wait at most this long in memory (s): a killed host loses at most
 #: this plus the telemetry still unread in the port's buffer, within the 1 s the records promise
@@ -88,9 +94,11 @@ class PlannedSession:
     plans: list[Any]
     trajs: list[dict[str, Any]]
     fixed: list[Any]
-    #: the gearmotor the blocks were sized for, and each block's sizing verdict
+    #: the gearmotor the blocks were sized for (and their encoder maps use), each block's sizing verdict
     motor: str = "34:1"
     sizing: list[str] = dataclasses.field(default_factory=list)
+    #: the finger stiffness the sizing used, N/mm (the patient's, else the plant's default)
+    finger_k_N_per_mm: float | None = None
 
     @property
     def duration_s(self) -> float:
@@ -99,6 +107,7 @@ class PlannedSession:
     def to_dict(self) -> dict[str, Any]:
         return {"patient": self.patient.pseudonym, "program": self.program.name,
                 "program_sha256": self.program.sha256, "duration_s": self.duration_s, "motor": self.motor,
+                "finger_k_N_per_mm": self.finger_k_N_per_mm,
                 "blocks": [{"amplitude": b.amplitude, "why": r, "cycle_s": b.cycle_s,
                             "repetitions": b.repetitions, "rest_s": b.rest_s,
                             "segments": len(f.segments), "crc16": f"0x{f.crc16:04X}", "sizing": v}
@@ -117,28 +126,88 @@ def device_motor(config: DeviceConfig) -> str:
     return m.name
 
 
+def choose_motor(patient: Patient, blocks: Sequence[Block], plans: Sequence[Any],
+                 pwm_limit_duty: float | None = None) -> str:
+    """The smallest gear ratio of the catalogue whose actuator sizing is "ok" on every block's
+    plan with the patient's finger stiffness (else the smallest with no rating "over", i.e.
+    "marginal"); PathRefused, one line, when every ratio is over a rating on some block."""
+    from ..link.config import sizing_limits
+    from ..mechanism.motors import motor_names
+    from ..planning.sizing import size_plan
+
+    lim = sizing_limits()
+    if pwm_limit_duty is not None:
+        lim["pwm_limit_duty"] = float(pwm_limit_duty)
+    k = patient_finger_k(patient)
+    verdicts: list[dict[str, str]] = []
+    for p in plans:
+        r = size_plan(p, finger_k_N_per_mm=k, **lim)
+        verdicts.append({a["motor"]: a["verdict"] for a in r["alternatives"]})
+    names = motor_names()
+    for accept in (("ok",), ("ok", "marginal")):
+        for n in names:
+            if all(v[n] in accept for v in verdicts):
+                return n
+    worst = next(i for i, v in enumerate(verdicts, start=1) if all(x == "over" for x in v.values()))
+    b = blocks[worst - 1]
+    raise PathRefused(f"block {worst}: patient {patient.pseudonym}: the plan at amplitude {b.amplitude:g}, cycle "
+                      f"{b.cycle_s:g} s is over a rating with every gearmotor of the catalogue "
+                      f"({names[0]} .. {names[-1]}): no motor can drive it")
+
+
+def _with_motor(p: Any, motor: str) -> Any:
+    """Plan ``p`` with the encoder map of catalogue gearmotor ``motor`` (its counts per link
+    revolution): the setpoints, the device configuration and the metrics then use that map."""
+    from ..mechanism.motors import motor as catalogue_motor
+
+    cpr = catalogue_motor(motor).counts_per_rev
+    if abs(float(p.encoder.counts_per_rev) - cpr) <= 0.01:
+        return p
+    return dataclasses.replace(p, encoder=dataclasses.replace(p.encoder, counts_per_rev=cpr))
+
+
 def plan_session(db: Database, pseudonym: str, program_name: str, *, design: Design = PAPER_DESIGN,
-                 gravity_ff: bool = False, config: DeviceConfig | None = None) -> PlannedSession:
+                 gravity_ff: bool = False, config: DeviceConfig | None = None,
+                 motor: str | None = None) -> PlannedSession:
     """Progression, then the patient's plan of every block and its actuator sizing with the
-    device's gearmotor (``config``'s counts per revolution, :func:`device_motor`; default the
-    paper's device) and duty limit.  PathRefused, one line, names the block that cannot run:
-    beyond the ROM, out of the workspace, refused by the planner, or past a motor rating (the
-    joint and the rating named)."""
+    device's gearmotor and duty limit, and the patient's finger stiffness.
+
+    ``motor``: None, the gearmotor of ``config``'s counts per revolution (:func:`device_motor`;
+    default config: the paper's 34:1); a catalogue name ('227.1:1'); or :data:`AUTO_MOTOR`, the
+    smallest ratio that passes the sizing of every block (:func:`choose_motor`).  The plans'
+    encoder maps are that motor's, so the session's device configuration
+    (:func:`session_config`) gets its counts per revolution and velocity feed-forward.
+    PathRefused, one line, names the block that cannot run: beyond the ROM, out of the
+    workspace, refused by the planner, or past a motor rating (the joint and the rating named)."""
+    from ..mechanism.motors import motor as catalogue_motor, plant_overrides
+
     base = config if config is not None else DeviceConfig()
-    motor = device_motor(base)
+    auto = isinstance(motor, str) and motor.strip().lower() == AUTO_MOTOR
+    name = device_motor(base) if motor is None else (None if auto else catalogue_motor(motor).name)
     patient = get_patient(db, pseudonym)
     program = get_program(db, program_name)
     spec = program_spec(program)
     amps = next_amplitudes(db, patient, program, spec)
     blocks = [dataclasses.replace(b, amplitude=a) for b, (a, _) in zip(spec.blocks, amps)]
-    plans, trajs, fixed, sizing = [], [], [], []
-    gravity = None
-    if gravity_ff:
-        gravity = lambda th: gravity_duty(design, th)  # noqa: E731
+    plans: list[Any] = []
     for i, b in enumerate(blocks, start=1):
         try:
-            p = patient_plan(patient, b, design)
-            sized = check_sizing(patient, b, p, motor, base.pwm_limit_duty)
+            plans.append(patient_plan(patient, b, design))
+        except PathRefused as exc:
+            raise PathRefused(f"block {i}: {exc}") from None
+    if name is None:
+        name = choose_motor(patient, blocks, plans, base.pwm_limit_duty)
+    plans = [_with_motor(p, name) for p in plans]
+    gravity = None
+    if gravity_ff:   # the feed-forward of the motor's torque constant
+        from ..mechanism.gravity import load_plant_params
+
+        prm = load_plant_params(overrides=plant_overrides(name))
+        gravity = lambda th: gravity_duty(design, th, prm)  # noqa: E731
+    trajs, fixed, sizing = [], [], []
+    for i, (b, p) in enumerate(zip(blocks, plans), start=1):
+        try:
+            sized = check_sizing(patient, b, p, name, base.pwm_limit_duty)
         except PathRefused as exc:
             raise PathRefused(f"block {i}: {exc}") from None
         sizing.append(sized["verdict"])
@@ -147,17 +216,71 @@ def plan_session(db: Database, pseudonym: str, program_name: str, *, design: Des
             fx = FixedTrajectory.from_plan(traj, gravity_duty=gravity)
         except FivebarError as exc:
             raise PathRefused(f"block {i}: patient {pseudonym}: the plan cannot be encoded: {exc}") from None
-        plans.append(p)
         trajs.append(traj)
         fixed.append(fx)
     return PlannedSession(patient, program, spec, blocks, [r for _, r in amps], plans, trajs, fixed,
-                          motor=motor, sizing=sizing)
+                          motor=name, sizing=sizing, finger_k_N_per_mm=patient_finger_k(patient))
+
+
+def sim_plant_overrides(planned: PlannedSession, design: Design = PAPER_DESIGN) -> dict[str, float]:
+    """The simulated plant of a session: ``design``'s links, stops covering every block's joint
+    range (:func:`fivebar_host.link.fullmotion.plant_overrides_for`), the session's gearmotor
+    and the patient's finger stiffness (N/mm) -- the plant the sizing checked."""
+    from ..link.fullmotion import plant_overrides_for
+
+    out: dict[str, float] = {}
+    for traj in planned.trajs:
+        for k, v in plant_overrides_for(design, traj, planned.motor).items():
+            if k.endswith("_min_deg") and k in out:
+                out[k] = min(out[k], v)
+            elif k.endswith("_max_deg") and k in out:
+                out[k] = max(out[k], v)
+            else:
+                out[k] = v
+    if planned.finger_k_N_per_mm is not None:
+        out["finger_k_N_per_mm"] = float(planned.finger_k_N_per_mm)
+    return out
+
+
+@contextlib.contextmanager
+def simulated_device(planned: PlannedSession, design: Design = PAPER_DESIGN, *, lockstep: bool = True,
+                     work_dir: str | Path | None = None) -> Iterator[Any]:
+    """The native simulator set up as the session's device (:func:`sim_plant_overrides`; the
+    links at the first block's start pose, as a user lines them up before zeroing), connected:
+    yields the :class:`~fivebar_host.link.client.Device`."""
+    import tempfile
+
+    from ..link.client import Device
+    from ..link.clock import SimClock, WallClock
+    from ..link.sim import NativeSim
+
+    overrides = sim_plant_overrides(planned, design)
+    with tempfile.TemporaryDirectory(prefix="fivebar-therapy-sim-", dir=work_dir) as tmp:
+        plant = Path(tmp) / "plant.json"
+        plant.write_text(json.dumps(overrides))
+        with NativeSim(lockstep=lockstep, extra_args=["--plant", str(plant)]) as sim:
+            start = planned.plans[0].knots_deg[:, 0]
+            reply = sim.command(f"pose {start[0]:.6f} {start[1]:.6f}")
+            if not reply.startswith("ok"):
+                raise FivebarError(f"simulator: cannot place the links at the session's start pose: {reply}")
+            with Device(sim.port, SimClock(sim) if lockstep else WallClock()) as dev:
+                yield dev
 
 
 # -- metrics ------------------------------------------------------------------------------------
 
-def _block_metrics(planned: PlannedSession, i: int, res: Any, config: Any) -> dict[str, Any]:
-    """Metrics of block ``i`` from its SessionResult (telemetry arrays in memory)."""
+def block_metrics(planned: PlannedSession, i: int, res: Any, config: DeviceConfig) -> dict[str, Any]:
+    """The metrics of block ``i`` (0-based) of ``planned`` from its run.
+
+    ``res``: what ran, with ``res.telemetry`` (a :class:`fivebar_host.link.session` telemetry
+    log in memory, or None: nothing ran) and ``res.device`` (the device's Identify fields, for
+    its tick rate); ``config``: the session's device configuration (its encoder map).  Returns
+    a JSON-ready dict: ``block`` (1-based), ``ticks`` (running ticks), ``tracking`` and
+    ``tracking_rms_mm`` (path RMS error, mm), ``effort_rms_duty`` (RMS duty of the busier joint,
+    share of the supply) and per joint, ``current_rms_mA``, ``rom_share`` / ``rom_mcp_deg`` /
+    ``rom_pip_deg`` (the range of motion reached), ``zeta_rms_deg`` with ``zeta_note``, and
+    ``force_mean_n`` / ``force_max_n`` / ``force_rms_n`` (fingertip force, N) with
+    ``force_note``.  :func:`combine_metrics` makes the session's from these."""
     b = planned.blocks[i]
     patient = planned.patient
     log = res.telemetry
@@ -201,6 +324,10 @@ def _block_metrics(planned: PlannedSession, i: int, res: Any, config: Any) -> di
     out["zeta_rms_deg"], out["zeta_note"] = _zeta(sess)
     out.update(_force(sess))
     return out
+
+
+#: The name the console imported before :func:`block_metrics` was public.
+_block_metrics = block_metrics
 
 
 def _memory_session(planned: PlannedSession, i: int, res: Any, config: Any) -> Session:
@@ -292,7 +419,7 @@ def run_program_session(db: Database, pseudonym: str, program_name: str, device:
                         design: Design = PAPER_DESIGN, logs_dir: str | Path | None = None,
                         gravity_ff: bool = False, config_kwargs: Mapping[str, Any] | None = None,
                         say: Callable[[str], None] | None = None,
-                        planned: PlannedSession | None = None) -> TherapySession:
+                        planned: PlannedSession | None = None, motor: str | None = None) -> TherapySession:
     """Run the program for the patient on ``device`` (connected; real time or lockstep) and
     store the session.  Returns the finished row (completed or faulted).
 
@@ -300,11 +427,13 @@ def run_program_session(db: Database, pseudonym: str, program_name: str, device:
     open the log (patient and program in its metadata) -> each block: configure, zero (first
     block), upload, run its cycles; rest -> metrics -> the row completed.  A device fault ends
     the session as ``faulted`` (returned; the next session backs off).  Anything else (Ctrl-C, a
-    lost link) marks it ``interrupted`` and is raised again."""
+    lost link) marks it ``interrupted`` and is raised again.  ``motor``: the device's gearmotor
+    (:func:`plan_session`; default the configuration's, the paper's 34:1) when ``planned`` is
+    not given."""
     say = say or (lambda _m: None)
     base = DeviceConfig(gravity_ff=gravity_ff, **dict(config_kwargs or {}))
     planned = planned or plan_session(db, pseudonym, program_name, design=design, gravity_ff=gravity_ff,
-                                      config=base)
+                                      config=base, motor=motor)
     # the device configuration is checked before anything is written
     cfg = session_config(planned, base)
     root = Path(logs_dir) if logs_dir is not None else default_logs_dir(db)
@@ -319,7 +448,7 @@ def run_program_session(db: Database, pseudonym: str, program_name: str, device:
                         planned.spec.blocks[0].amplitude, plan=planned.to_dict())
     sid = row.id
     say(f"session {sid}: patient {pseudonym}, program {program_name}, {len(planned.blocks)} blocks, "
-        f"{planned.duration_s:.0f} s; log {log_path}")
+        f"{planned.duration_s:.0f} s, motor {planned.motor} (sizing {', '.join(planned.sizing)}); log {log_path}")
     blocks_m: list[dict[str, Any]] = [{"block": i + 1, "ran": False, "amplitude": b.amplitude}
                                       for i, b in enumerate(planned.blocks)]
     rec = None
@@ -364,7 +493,7 @@ def run_program_session(db: Database, pseudonym: str, program_name: str, device:
                 say(f"rest {b.rest_s:g} s")
                 device.wait(b.rest_s)
         for i, res, fault_line in results:
-            blocks_m[i] = _block_metrics(planned, i, res, cfg)
+            blocks_m[i] = block_metrics(planned, i, res, cfg)
             if fault_line:
                 blocks_m[i].update(faulted=True, fault=fault_line)
         summary = rec.close({"therapy_session": sid})
