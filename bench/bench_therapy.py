@@ -85,7 +85,7 @@ def bench_session(minutes: float, work: Path, amplitudes: list[float], cycle_s: 
             "error": r["error"]}
 
 
-def bench_progress(n: int, work: Path) -> dict:
+def bench_progress(n: int, work: Path, repeats: int = 7) -> dict:
     from fivebar_host.therapy.db import open_database
     from fivebar_host.therapy.models import Patient, Program, TherapySession
     from fivebar_host.therapy.progress import write_progress
@@ -116,12 +116,16 @@ def bench_progress(n: int, work: Path) -> dict:
     cmd = [sys.executable, "-m", "fivebar_host.cli.main", "progress", "--patient", "B001", "--out",
            str(work / "out-cli"), "--db", str(path)]
     runs = []
-    for _ in range(3):
+    for _ in range(repeats):
         t = time.monotonic()
         subprocess.run(cmd, check=True, env=env, capture_output=True)
         runs.append(time.monotonic() - t)
+    import statistics
+
     return {"sessions": res["sessions"], "command_wall_s": [round(v, 2) for v in runs],
-            "command_wall_min_s": round(min(runs), 2), "in_process_s": round(inproc, 2), "target_s": 2.0}
+            "command_wall_median_s": round(statistics.median(runs), 2), "command_wall_max_s": round(max(runs), 2),
+            "in_process_s": round(inproc, 2), "svg_bytes": Path(res["svg"]).stat().st_size,
+            "load_average": [round(v, 2) for v in os.getloadavg()], "target_s": 2.0}
 
 
 def _kill_once(url: str, work: Path, after_s: float, tag: str) -> dict:
@@ -188,6 +192,7 @@ def main() -> int:
     ap.add_argument("--motor", default="auto", help="the session's gearmotor (default auto: the smallest ratio "
                                                      "that passes the sizing of every block)")
     ap.add_argument("--sessions", type=int, default=1000, help="rows for the progress timing (default 1000)")
+    ap.add_argument("--progress-runs", type=int, default=7, help="fresh-process runs of progress (default 7)")
     ap.add_argument("--repeats", type=int, default=3, help="kill -9 runs per backend (default 3)")
     ap.add_argument("--kill-after", type=float, default=3.0, metavar="S", help="seconds into the session (default 3)")
     ap.add_argument("--json", action="store_true")
@@ -197,7 +202,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench-therapy-") as d:
         work = Path(d)
         if "progress" in which:
-            res["progress"] = bench_progress(args.sessions, work)
+            res["progress"] = bench_progress(args.sessions, work, args.progress_runs)
         if "kill" in which:
             res["kill"] = bench_kill(args.repeats, args.kill_after, work)
         if "session" in which:

@@ -116,7 +116,7 @@ def test_patient_and_program_commands(env, capsys):
     code, out, _ = cli(capsys, "patient", "show", "P001")
     assert code == 0 and out.startswith("P001: right middle")
     info = ok_json(capsys, "db", "info")
-    assert info["revision"] == info["head"] == "0002"
+    assert info["revision"] == info["head"] == "0003"
     assert ok_json(capsys, "db", "check")["ok"] is True
 
 
