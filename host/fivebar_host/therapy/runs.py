@@ -269,7 +269,8 @@ def simulated_device(planned: PlannedSession, design: Design = PAPER_DESIGN, *, 
 
 # -- metrics ------------------------------------------------------------------------------------
 
-def block_metrics(planned: PlannedSession, i: int, res: Any, config: DeviceConfig) -> dict[str, Any]:
+def block_metrics(planned: PlannedSession, i: int, res: Any, config: DeviceConfig,
+                  rest_before: Any = None) -> dict[str, Any]:
     """The metrics of block ``i`` (0-based) of ``planned`` from its run.
 
     ``res``: what ran, with ``res.telemetry`` (a :class:`fivebar_host.link.session` telemetry
@@ -280,7 +281,13 @@ def block_metrics(planned: PlannedSession, i: int, res: Any, config: DeviceConfi
     share of the supply) and per joint, ``current_rms_mA``, ``rom_share`` / ``rom_mcp_deg`` /
     ``rom_pip_deg`` (the range of motion reached), ``zeta_rms_deg`` with ``zeta_note``, and
     ``force_mean_n`` / ``force_max_n`` / ``force_rms_n`` (fingertip force, N) with
-    ``force_note``.  :func:`combine_metrics` makes the session's from these."""
+    ``force_note``.  :func:`combine_metrics` makes the session's from these.
+
+    ``rest_before``: the previous block's telemetry log (the rest before this block is recorded
+    there).  Its samples after its last RUNNING tick are put before this block's for the IMU
+    analysis: the gyro bias is estimated on the still samples before the run, and without the
+    rest a later block has only the ~0.4 s between its upload and its start, whose bias error
+    made zeta drift (8 deg per cycle at cycle 1, 30 deg at cycle 20 of a 10-s-cycle block)."""
     b = planned.blocks[i]
     patient = planned.patient
     log = res.telemetry
@@ -320,7 +327,7 @@ def block_metrics(planned: PlannedSession, i: int, res: Any, config: DeviceConfi
         out["rom_share"] = share
         out["rom_mcp_deg"] = share * (patient.mcp_flex_deg - patient.mcp_ext_deg)
         out["rom_pip_deg"] = share * (patient.pip_flex_deg - patient.pip_ext_deg)
-    sess = _memory_session(planned, i, res, config)
+    sess = _memory_session(planned, i, res, config, rest_before)
     out["zeta_rms_deg"], out["zeta_note"] = _zeta(sess)
     out.update(_force(sess))
     return out
@@ -330,9 +337,22 @@ def block_metrics(planned: PlannedSession, i: int, res: Any, config: DeviceConfi
 _block_metrics = block_metrics
 
 
-def _memory_session(planned: PlannedSession, i: int, res: Any, config: Any) -> Session:
-    """Block ``i``'s telemetry (in memory) as the analysis layer's :class:`Session`."""
-    log = res.telemetry
+class _Joined:
+    """Telemetry arrays of ``before``'s samples after its last RUNNING tick, then ``log``'s."""
+
+    def __init__(self, before: Any, log: Any) -> None:
+        run = before.running()
+        self._start = int(run[-1]) + 1 if run.size else 0
+        self._before, self._log = before, log
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return np.concatenate([self._before[key][self._start:], self._log[key]])
+
+
+def _memory_session(planned: PlannedSession, i: int, res: Any, config: Any, rest_before: Any = None) -> Session:
+    """Block ``i``'s telemetry (in memory, after ``rest_before``'s rest samples if given) as the
+    analysis layer's :class:`Session`."""
+    log = res.telemetry if rest_before is None else _Joined(rest_before, res.telemetry)
     traj = planned.trajs[i]
     plan, planned_xz, desired = paths_from_traj(traj, planned.plans[i].design)
     ctx = SessionContext(planned.plans[i].design.geometry, planned.plans[i].encoder,
@@ -492,8 +512,10 @@ def run_program_session(db: Database, pseudonym: str, program_name: str, device:
             if i < last and b.rest_s > 0:
                 say(f"rest {b.rest_s:g} s")
                 device.wait(b.rest_s)
-        for i, res, fault_line in results:
-            blocks_m[i] = block_metrics(planned, i, res, cfg)
+        for n, (i, res, fault_line) in enumerate(results):
+            # the rest before block i is in block i-1's telemetry (read while waiting)
+            prev = results[n - 1][1].telemetry if n and results[n - 1][0] == i - 1 else None
+            blocks_m[i] = block_metrics(planned, i, res, cfg, rest_before=prev)
             if fault_line:
                 blocks_m[i].update(faulted=True, fault=fault_line)
         summary = rec.close({"therapy_session": sid})
