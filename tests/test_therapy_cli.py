@@ -595,3 +595,29 @@ def test_the_console_imports_no_private_name_of_the_therapy_package():
                 private += [f"{f.name}: {a.name}" for a in node.names if a.name.startswith("_")]
     assert private == []
     assert "block_metrics" in runs.__all__ and runs.block_metrics.__doc__
+
+
+def test_a_later_block_s_imu_analysis_gets_the_rest_before_it():
+    """The rest before block 2 is read into block 1's telemetry; block 2's analysis session gets
+    block 1's samples after its last RUNNING tick (the rest) first, so its gyro bias is estimated
+    on the rest (without them a 60-cycle block's zeta error drifted to 84 deg)."""
+    import numpy as np
+
+    from fivebar_host.link.session import TelemetryLog
+    from fivebar_host.protocol import messages as M
+    from fivebar_host.therapy.runs import _Joined
+
+    def log(states: list[int], tick0: int) -> TelemetryLog:
+        t = TelemetryLog()
+        for k, st in enumerate(states):
+            t.append(M.Telemetry(tick=tick0 + k, state=st, flags=0, sp=(0, 0), pos=(0, 0), pwm=(0, 0), accel=(0, 0, 0),
+                                 gyro=(k, 0, 0), imu_tick=tick0 + k, fault=0, current_mA=(0, 0)), 0)
+        return t
+
+    R, H = int(M.State.RUNNING), int(M.State.HOLD)
+    first = log([H] * 3 + [R] * 5 + [H] * 7, 0)          # block 1, then the 7-tick rest
+    second = log([H] * 2 + [R] * 4, 15)
+    j = _Joined(first, second)
+    assert j["tick"].tolist() == list(range(8, 21))       # the rest's ticks, then block 2's
+    assert j["state"].tolist() == [H] * 9 + [R] * 4
+    assert j["gyro"][:, 0].tolist() == list(range(8, 15)) + list(range(6))

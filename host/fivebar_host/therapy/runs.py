@@ -286,8 +286,8 @@ def block_metrics(planned: PlannedSession, i: int, res: Any, config: DeviceConfi
     ``rest_before``: the previous block's telemetry log (the rest before this block is recorded
     there).  Its samples after its last RUNNING tick are put before this block's for the IMU
     analysis: the gyro bias is estimated on the still samples before the run, and without the
-    rest a later block has only the ~0.4 s between its upload and its start, whose bias error
-    made zeta drift (8 deg per cycle at cycle 1, 30 deg at cycle 20 of a 10-s-cycle block)."""
+    rest a later block has only the ~0.4 s between its upload and its start, and its zeta error
+    grew from 9 deg in its first 10-s cycle to 30 deg in its 20th (84 deg mean over 60 cycles)."""
     b = planned.blocks[i]
     patient = planned.patient
     log = res.telemetry
