@@ -195,6 +195,11 @@ def test_lockstep_session_progression_and_the_page(env, capsys):
     assert pg["sessions"] == 2 and pg["counts"]["completed"] == 1 and pg["counts"]["faulted"] == 1
     _check_progress_svg(out / "progress.svg", [r1, r2])
     md = (out / "progress.md").read_text()
+    head = next(ln for ln in md.splitlines() if ln.startswith("| session"))
+    for col in ("range of motion, MCP [deg]", "range of motion, PIP [deg]", "path tracking error, RMS [mm]",
+                "effort", "fingertip force, mean [N]", "zeta error (IMU vs theory), RMS [deg]"):
+        assert col in head, (col, head)
+    assert f"{r1['force_mean_n']:.3g}" in md and f"{r1['zeta_rms_deg']:.3g}" in md
     table = [ln for ln in md.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
     assert [ln.split(" | ")[0] for ln in table] == [f"| {r1['id']}", f"| {r2['id']}"]
     assert "P001" in (out / "progress.html").read_text()
