@@ -454,56 +454,59 @@ def test_the_largest_hand_s_plan_that_passes_the_sizing_runs_without_a_fault(env
     assert r["rom_pip_deg"] == pytest.approx(0.3 * 100.0, rel=0.05)
 
 
+def _status_points(ax) -> dict[str, int]:
+    """Markers per session status on one progress panel (one line labelled with each status)."""
+    return {ln.get_label(): len(ln.get_xdata()) for ln in ax.get_lines() if not ln.get_label().startswith("_")}
+
+
 def _check_progress_svg(path: Path, rows: list[dict]) -> None:
-    """The progress plot: one panel per metric (ROM, tracking, effort, fingertip force, zeta),
-    each with a marker per session that measured it, in the status's colour group."""
+    """The progress plot written: an SVG document; and its figure has one panel per metric (ROM,
+    tracking, effort, fingertip force, zeta), each with a marker per session that measured it,
+    in the status's colour group."""
+    import datetime as dt
     import xml.etree.ElementTree as ET
 
-    ns = {"s": "http://www.w3.org/2000/svg"}
-    root = ET.parse(path).getroot()
-    panels = {g.get("data-key"): g for g in root.iter("{http://www.w3.org/2000/svg}g") if g.get("class") == "panel"}
+    from fivebar_host.therapy.progress import progress_figure
+
+    assert ET.parse(path).getroot().tag == "{http://www.w3.org/2000/svg}svg"
+    rows = [{**r, "started_at": dt.datetime.fromisoformat(r["started_at"])} for r in rows]   # JSON: ISO text
+    fig = progress_figure(rows, "P")
+    panels = {ax.get_gid(): ax for ax in fig.axes}
     assert list(panels) == ["rom_mcp_deg", "rom_pip_deg", "tracking_rms_mm", "effort_rms_duty",
                             "force_mean_n", "zeta_rms_deg"]
-    for key, g in panels.items():
-        points = {p.get("data-status"): p.get("d").count("h0") for p in g.findall("s:path", ns)
-                  if p.get("class") == "points"}
+    for key, ax in panels.items():
         expected: dict[str, int] = {}
         for r in rows:
             if r.get(key) is not None:
                 expected[r["status"]] = expected.get(r["status"], 0) + 1
-        assert points == expected, (key, points, expected)
+        assert _status_points(ax) == expected, (key, _status_points(ax), expected)
 
 
 def test_progress_plot_places_each_session_by_its_value(tmp_path):
-    """The SVG plot's marker heights follow the values (a larger value is higher up, equal ones
-    level) and their x follows the days; the ticks are round numbers covering the data."""
+    """Each session's marker sits at its days since the first session and at its value (exact:
+    the plotted data are the inputs, no arithmetic beyond the day count); the statuses are
+    separate, coloured groups; a metric no session measured says so."""
     import datetime as dt
-    import re
 
-    from fivebar_host.therapy.progress import SERIES, nice_ticks, plot_svg
+    from fivebar_host.therapy.progress import SERIES, STATUS_COLORS, progress_figure
 
     t0 = dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc)
     force = [1.0, 3.0, 2.0, 2.0]
-    rows = [{"id": i, "started_at": t0 + dt.timedelta(days=d), "status": "completed", "program": "p",
+    status = ["completed", "faulted", "completed", "completed"]
+    rows = [{"id": i, "started_at": t0 + dt.timedelta(days=d, hours=h), "status": st, "program": "p",
              "amplitude_scale": 1.0, **{k: None for k in SERIES}, "force_mean_n": f}
-            for i, (d, f) in enumerate(zip([0, 1, 3, 7], force))]
-    svg = plot_svg(rows, "P9")
-    g = svg[svg.index("data-key='force_mean_n'"):]
-    d = re.search(r"class='points' data-status='completed' d='([^']*)'", g).group(1)
-    xy = [tuple(map(float, m)) for m in re.findall(r"M([\d.]+) ([\d.]+)h0", d)]
-    assert len(xy) == 4
-    xs, ys = zip(*xy)
-    assert xs[0] < xs[1] < xs[2] < xs[3]
-    # equal spacing in days -> equal spacing in x: day 1 -> 3 is twice day 0 -> 1 (0.1 px rounding)
-    assert (xs[2] - xs[1]) == pytest.approx(2 * (xs[1] - xs[0]), abs=0.2)
-    assert ys[1] < ys[2] == ys[3] < ys[0]          # SVG y grows downwards
-    assert "not measured" in svg[svg.index("data-key='zeta_rms_deg'"):]
-    for lo, hi in [(0.0, 7.0), (1.0, 3.0), (0.31, 0.34), (15.0, 17.0), (-2.5, 40.0), (5.0, 5.0)]:
-        t = nice_ticks(lo, hi)
-        assert t[0] <= lo and t[-1] >= hi and 2 <= len(t) <= 11, (lo, hi, t)
-        step = t[1] - t[0]
-        mant = step / 10 ** __import__("math").floor(__import__("math").log10(step))
-        assert min(abs(mant - m) for m in (1, 2, 5, 10)) < 1e-9, (lo, hi, t)
+            for i, (d, h, f, st) in enumerate(zip([0, 1, 3, 7], [0, 12, 0, 6], force, status))]
+    fig = progress_figure(rows, "P9")
+    ax = {a.get_gid(): a for a in fig.axes}
+    lines = {ln.get_label(): ln for ln in ax["force_mean_n"].get_lines()}
+    done = lines["completed"]
+    assert list(done.get_xdata()) == [0.0, 3.0, 7.25] and list(done.get_ydata()) == [1.0, 2.0, 2.0]
+    assert list(lines["faulted"].get_xdata()) == [1.5] and list(lines["faulted"].get_ydata()) == [3.0]
+    assert done.get_color() == STATUS_COLORS["completed"] and lines["faulted"].get_color() == STATUS_COLORS["faulted"]
+    assert [t.get_text() for t in ax["zeta_rms_deg"].texts] == ["not measured"]
+    assert not ax["zeta_rms_deg"].get_lines()
+    fig.savefig(tmp_path / "p.svg", format="svg")
+    assert (tmp_path / "p.svg").stat().st_size > 1000
 
 
 def test_the_session_runs_on_the_motor_asked_for_and_the_plant_is_that_motor(env, capsys):

@@ -2,7 +2,7 @@
 
 :func:`progress_data` reads the per-session summary columns (one query, no log is opened, so
 it stays fast with thousands of sessions); :func:`write_progress` draws them over time
-(``progress.svg``, :func:`plot_svg`) and writes ``progress.md`` and ``progress.html`` (the same
+(``progress.svg``, :func:`progress_figure`) and writes ``progress.md`` and ``progress.html`` (the same
 table and figure) and ``progress.json``.
 """
 
@@ -13,7 +13,7 @@ import html
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import select
 
@@ -22,7 +22,10 @@ from .db import Database
 from .models import Patient, Program, TherapySession
 from .owner import reconcile_interrupted
 
-__all__ = ["SERIES", "STATUS_COLORS", "progress_data", "plot_svg", "nice_ticks", "write_progress"]
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["SERIES", "STATUS_COLORS", "progress_data", "progress_figure", "write_progress"]
 
 #: column -> (panel title, unit)
 SERIES = {
@@ -66,101 +69,49 @@ def _fmt(v: Any, digits: int = 3) -> str:
 #: Marker colour of each session status on the plots.
 STATUS_COLORS = {"completed": "#2ca02c", "faulted": "#d62728", "interrupted": "#ff7f0e", "running": "#1f77b4"}
 
-# the plot's layout, SVG user units (px)
-_W, _PANEL_H, _TOP, _BOTTOM, _LEFT, _RIGHT, _GAP = 800.0, 150.0, 62.0, 40.0, 64.0, 16.0, 26.0
 
+def progress_figure(sessions: list[dict[str, Any]], pseudonym: str) -> "Figure":
+    """The progress plots: a panel per metric of :data:`SERIES` against days since the first
+    session, a grey line through the sessions that measured it and a marker per session coloured
+    by its status (:data:`STATUS_COLORS`; each status one line labelled with it).
 
-def nice_ticks(lo: float, hi: float, target: int = 5) -> list[float]:
-    """Round tick values (1, 2 or 5 x 10^k apart) covering [lo, hi], about ``target`` of them."""
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        return [0.0, 1.0]
-    if hi - lo <= 1e-12 * max(1.0, abs(hi)):
-        lo, hi = lo - 0.5 * max(abs(lo), 1.0) * 0.1, hi + 0.5 * max(abs(hi), 1.0) * 0.1
-    raw = (hi - lo) / max(1, target - 1)
-    mag = 10.0 ** math.floor(math.log10(raw))
-    step = next(m * mag for m in (1.0, 2.0, 5.0, 10.0) if m * mag >= raw)
-    first = math.floor(lo / step + 1e-9) * step
-    last = math.ceil(hi / step - 1e-9) * step
-    n = int(round((last - first) / step))
-    return [round(first + k * step, 12) for k in range(n + 1)]
-
-
-def _num(v: float) -> str:
-    return f"{v:.4g}"
-
-
-def plot_svg(sessions: list[dict[str, Any]], pseudonym: str) -> str:
-    """The progress plots as one SVG document: a panel per metric of :data:`SERIES` against days
-    since the first session, a grey line through the measured sessions and a marker per session
-    coloured by its status (:data:`STATUS_COLORS`).
-
-    Written directly (no plotting library): with a thousand sessions the command's time went to
-    importing and laying out matplotlib (about 1.2 of its 2 s).  Each panel is a ``<g
-    class="panel" data-key=COLUMN>``; its markers are one ``<path class="points"
-    data-status=STATUS>`` per status, a ``M x y h0`` move per session."""
+    A bare :class:`matplotlib.figure.Figure` (no pyplot, no GUI backend): with a thousand
+    sessions most of the command's time is matplotlib's import and drawing, and pyplot's
+    backend machinery would add to it."""
     import numpy as np
+    from matplotlib.figure import Figure
 
-    e = html.escape
-    n_p = len(SERIES)
-    height = _TOP + n_p * _PANEL_H + (n_p - 1) * _GAP + _BOTTOM
-    x0, x1 = _LEFT, _W - _RIGHT
     t0 = sessions[0]["started_at"] if sessions else None
     days = np.array([(r["started_at"] - t0).total_seconds() / 86400.0 for r in sessions], dtype=float)
     status = np.array([r["status"] for r in sessions], dtype=object)
-    xt = nice_ticks(0.0, float(days.max()) if days.size else 1.0, 8)
-    xlo, xhi = xt[0], xt[-1]
-    X = x0 + (days - xlo) / (xhi - xlo) * (x1 - x0)
-    out = [f"<svg xmlns='http://www.w3.org/2000/svg' width='{_W:g}' height='{height:g}' "
-           f"viewBox='0 0 {_W:g} {height:g}' font-family='sans-serif' font-size='10'>",
-           f"<rect width='{_W:g}' height='{height:g}' fill='white'/>",
-           f"<text x='{_W / 2:g}' y='16' text-anchor='middle' font-size='13'>patient {e(pseudonym)}: "
-           f"{len(sessions)} sessions</text>"]
-    lx = x0
-    for st, c in STATUS_COLORS.items():     # the legend
-        out.append(f"<path d='M{lx + 4:g} 32h0' stroke='{c}' stroke-width='6' stroke-linecap='round'/>"
-                   f"<text x='{lx + 12:g}' y='35'>{st}</text>")
-        lx += 90.0
-    for i, (key, (title, unit)) in enumerate(SERIES.items()):
-        top = _TOP + i * (_PANEL_H + _GAP)
-        bot = top + _PANEL_H
+    fig = Figure(figsize=(8.0, 1.55 * len(SERIES) + 0.9), dpi=100)
+    axes = fig.subplots(len(SERIES), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (key, (title, unit)) in zip(axes, SERIES.items()):
         v = np.array([np.nan if r[key] is None else r[key] for r in sessions], dtype=float)
         have = np.isfinite(v)
-        out.append(f"<g class='panel' data-key='{key}'>")
-        out.append(f"<text x='{x0:g}' y='{top - 5:g}' font-size='11'>{e(title)} [{e(unit)}]</text>")
-        out.append(f"<rect x='{x0:g}' y='{top:g}' width='{x1 - x0:g}' height='{_PANEL_H:g}' fill='none' "
-                   "stroke='#888'/>")
-        grid = []
-        for t in xt:
-            xx = x0 + (t - xlo) / (xhi - xlo) * (x1 - x0)
-            grid.append(f"M{xx:.1f} {top:g}V{bot:g}")
-            if i == n_p - 1:
-                out.append(f"<text x='{xx:.1f}' y='{bot + 13:g}' text-anchor='middle'>{_num(t)}</text>")
-        if np.any(have):
-            yt = nice_ticks(float(np.min(v[have])), float(np.max(v[have])), 5)
-            ylo, yhi = yt[0], yt[-1]
-            Y = bot - (v - ylo) / (yhi - ylo) * _PANEL_H
-            for t in yt:
-                yy = bot - (t - ylo) / (yhi - ylo) * _PANEL_H
-                grid.append(f"M{x0:g} {yy:.1f}H{x1:g}")
-                out.append(f"<text x='{x0 - 4:g}' y='{yy + 3:.1f}' text-anchor='end'>{_num(t)}</text>")
-            out.append(f"<path d='{''.join(grid)}' stroke='#ddd' stroke-width='0.5' fill='none'/>")
-            pts = [f"{a:.1f} {b:.2f}" for a, b in zip(X[have], Y[have])]
-            out.append(f"<path class='line' d='M{'L'.join(pts)}' stroke='#bbb' stroke-width='0.8' fill='none'/>")
-            for st, c in STATUS_COLORS.items():
-                sel = have & (status == st)
-                if np.any(sel):
-                    d = "".join(f"M{a:.1f} {b:.2f}h0" for a, b in zip(X[sel], Y[sel]))
-                    out.append(f"<path class='points' data-status='{st}' d='{d}' stroke='{c}' "
-                               "stroke-width='3' stroke-linecap='round'/>")
-        else:
-            out.append(f"<path d='{''.join(grid)}' stroke='#ddd' stroke-width='0.5' fill='none'/>")
-            out.append(f"<text x='{(x0 + x1) / 2:g}' y='{(top + bot) / 2:g}' text-anchor='middle' "
-                       "fill='#888'>not measured</text>")
-        out.append("</g>")
-    out.append(f"<text x='{(x0 + x1) / 2:g}' y='{height - 8:g}' text-anchor='middle'>days since the first "
-               f"session{f' ({t0:%Y-%m-%d %H:%M} UTC)' if t0 else ''}</text>")
-    out.append("</svg>")
-    return "\n".join(out) + "\n"
+        ax.set_title(f"{title} [{unit}]", loc="left", fontsize=9)
+        ax.grid(True, lw=0.4, color="#dddddd")
+        ax.tick_params(labelsize=8)
+        ax.set_gid(key)
+        if not np.any(have):
+            ax.text(0.5, 0.5, "not measured", transform=ax.transAxes, ha="center", va="center", color="#888888")
+            continue
+        ax.plot(days[have], v[have], "-", color="#bbbbbb", lw=0.8, zorder=1)
+        for st, c in STATUS_COLORS.items():
+            sel = have & (status == st)
+            if np.any(sel):
+                ax.plot(days[sel], v[sel], "o", ls="none", ms=3, color=c, label=st, zorder=2)
+    if days.size == 0:
+        axes[-1].set_xlim(0.0, 1.0)
+    handles = {h.get_label(): h for ax in axes for h in ax.get_lines() if h.get_label() in STATUS_COLORS}
+    if handles:
+        fig.legend([handles[k] for k in STATUS_COLORS if k in handles], [k for k in STATUS_COLORS if k in handles],
+                   loc="upper right", ncol=len(handles), fontsize=8, frameon=False)
+    fig.suptitle(f"patient {pseudonym}: {len(sessions)} sessions", x=0.02, ha="left", fontsize=11)
+    axes[-1].set_xlabel("days since the first session" + (f" ({t0:%Y-%m-%d %H:%M} UTC)" if t0 else ""), fontsize=9)
+    fig.subplots_adjust(left=0.09, right=0.98, top=1.0 - 0.75 / fig.get_figheight(),
+                        bottom=0.5 / fig.get_figheight(), hspace=0.45)
+    return fig
 
 
 def write_progress(db: Database, pseudonym: str, out_dir: str | Path) -> dict[str, Any]:
@@ -174,7 +125,7 @@ def write_progress(db: Database, pseudonym: str, out_dir: str | Path) -> dict[st
         raise InputError(f"cannot create output directory {out}: {exc.strerror or exc}") from None
     sessions = data["sessions"]
     svg = out / "progress.svg"
-    svg.write_text(plot_svg(sessions, pseudonym))
+    progress_figure(sessions, pseudonym).savefig(svg, format="svg")
     head = ["session", "start (UTC)", "program", "status", "amplitude x"] + \
         [f"{t} [{u}]" for t, u in SERIES.values()]
     rows = [[str(r["id"]), _fmt(r["started_at"]), r["program"], r["status"], _fmt(r["amplitude_scale"])] +
