@@ -9,7 +9,10 @@
 * STOP: click -> the device's state change (the control thread's time of the first FAULT frame),
   once while RUNNING at the end of the session and ``--stops`` times more while DISARMED (each
   cleared after); target <= 100 ms.  The click's time is the page's click event (the page sends
-  it with the command); Playwright's own call -> FAULT is reported too.
+  it with the command); Playwright's own call -> FAULT is reported too;
+* the Heartbeats: the intervals between them through the session (p50, p99, max) and the
+  device's faults (a HEARTBEAT fault ends the session early);
+* the machine: the 1-minute load average sampled every second of the session (mean, max).
 
     python3 bench/bench_console.py [--minutes 10] [--stops 20] [--loads 5] [--json]
 """
@@ -76,12 +79,17 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=10.0, help="minutes of motion of the live-view session")
     ap.add_argument("--stops", type=int, default=20, help="STOP clicks measured while DISARMED")
     ap.add_argument("--loads", type=int, default=5, help="first page loads measured")
-    ap.add_argument("--heartbeat-timeout-ms", type=int, default=100, help="the device's (default: the firmware's)")
+    ap.add_argument("--heartbeat-timeout-ms", type=int, default=None,
+                    help="the device's (default: the console's, fivebar-host console --heartbeat-timeout)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     import os
 
     load_1min = os.getloadavg()[0]
+    if args.heartbeat_timeout_ms is None:
+        from fivebar_host.console.controller import CONSOLE_HEARTBEAT_TIMEOUT_MS
+
+        args.heartbeat_timeout_ms = CONSOLE_HEARTBEAT_TIMEOUT_MS
     if args.minutes <= 0 or args.stops < 0 or args.loads < 1:
         print("bench_console: --minutes must be positive, --stops >= 0, --loads >= 1", file=sys.stderr)
         return 2
@@ -143,6 +151,8 @@ def main() -> int:
             _wait_text(page, "#p-state", "RUNNING", 60000)
             say(f"running {reps} cycles of 4 s ({args.minutes:g} min)")
             c0 = page.evaluate("() => ({...window.fivebarConsole})")
+            server.controller.dev.reset_heartbeat_gaps()
+            loadavg: list[float] = []
             per_s, t_last, f_last = [], time.monotonic(), c0["frames"]
             end = t_last + args.minutes * 60.0 - 2.0
             while time.monotonic() < end:
@@ -151,6 +161,9 @@ def main() -> int:
                 now = time.monotonic()
                 per_s.append((c["frames"] - f_last) / (now - t_last))
                 t_last, f_last = now, c["frames"]
+                loadavg.append(os.getloadavg()[0])
+                if not args.json and len(per_s) % 60 == 0:
+                    say(f"  {len(per_s) // 60} min: {per_s[-1]:.1f} Hz, load average {loadavg[-1]:.1f}")
                 if server.controller.status["state"] != "RUNNING":
                     break
             c1 = page.evaluate("() => ({...window.fivebarConsole})")
@@ -165,6 +178,15 @@ def main() -> int:
                 f"{out['live']['seq_gaps']}; device {state}")
 
             out["live"]["faults"] = [f["name"] for f in server.controller.status["faults"]]
+            out["live"]["heartbeat_faults"] = int("HEARTBEAT" in out["live"]["faults"])
+            out["heartbeat_gaps"] = server.controller.dev.heartbeat_gaps()
+            out["heartbeats_withheld"] = server.controller.dev.stats.heartbeats_withheld
+            out["load_average_1min"] = {"mean": round(statistics.fmean(loadavg), 2) if loadavg else None,
+                                        "max": round(max(loadavg), 2) if loadavg else None}
+            g = out["heartbeat_gaps"]
+            say(f"heartbeats: {g['count']} intervals, p50 {g['p50_ms']} ms, p99 {g['p99_ms']} ms, max "
+                f"{g['max_ms']} ms; load average {out['load_average_1min']['mean']} mean, "
+                f"{out['load_average_1min']['max']} max")
             if out["live"]["faults"]:
                 say(f"the device faulted during the session: {', '.join(out['live']['faults'])}")
                 page.click("#clear-fault")
@@ -191,6 +213,7 @@ def main() -> int:
         server.close()
     out["met"] = bool(out["page_load"]["max_ready_s"] <= 1.0 and out["live"]["min_hz"] >= 20.0
                       and out["live"]["ws_closes"] == 0 and not out["live"]["faults"]
+                      and out["live"]["seq_gaps"] == 0
                       and (out["stop"]["max_ms"] or 0.0) <= 100.0)
     if args.json:
         print(json.dumps(out, indent=1))

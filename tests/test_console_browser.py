@@ -9,22 +9,22 @@ cannot command the device.  Screenshots of every page go to the directory the te
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
 import pytest
 
+from fivebar_host.console import CONSOLE_HEARTBEAT_TIMEOUT_MS
 from support.console import ConsoleServer, launch_chromium, page_shows, screenshot_dir
 
 pytestmark = pytest.mark.slow
 
-#: The device's heartbeat timeout in these tests.  The firmware's default, 100 ms, is what the
-#: console uses on a device; here the test process and the real-time simulator share 2 cores with
-#: chromium and other test runs (load average 10-15 measured), where gaps of 100-400 ms between
-#: two Heartbeats reaching the simulated device were measured, and a late Heartbeat faults the
-#: device mid-test.  A lost page must stop the motion within it; the console's own share of that
-#: is printed (bench/bench_console.py measures it against 100 ms).
-HEARTBEAT_TIMEOUT_MS = 1000
+#: The device's heartbeat timeout in these tests: the console's own default (its Heartbeats come
+#: from a thread of their own; docs/console.md has the intervals measured under load).  A lost
+#: page must stop the motion within it, and STOP act within it; the console's own share of each is
+#: printed (bench/bench_console.py measures STOP against 100 ms).
+HEARTBEAT_TIMEOUT_MS = CONSOLE_HEARTBEAT_TIMEOUT_MS
 #: A controlling page silent this long while the motors are on is taken as lost (the console's
 #: default is 0.5 s; chromium's screenshots under this load stall the page for a few hundred ms).
 CLIENT_TIMEOUT_S = 1.0
@@ -213,9 +213,21 @@ def test_a_whole_session_in_the_browser(server, browser):
     page.screenshot(path=str(shots / "09-report.png"), full_page=True)
     _goto_view(page, "progress")
     page.wait_for_selector("#progress-patient option[value='P-017']", state="attached")
+    page.wait_for_function("() => document.querySelector('#c-prog-zeta').dataset.values !== undefined")
     page.wait_for_timeout(500)
     assert "error" not in (page.get_attribute("#msg", "class") or ""), page.text_content("#msg")
-    page.screenshot(path=str(shots / "10-progress.png"))
+    # every plot shows the records' own values for each session, force and zeta included (exact:
+    # the values only pass through JSON, which carries a float bit for bit)
+    from fivebar_host.therapy.progress import progress_data
+
+    rows = progress_data(server.db, "P-017")["sessions"]
+    assert rows
+    for canvas, key in (("c-prog-rom", "rom_pip_deg"), ("c-prog-err", "tracking_rms_mm"),
+                        ("c-prog-eff", "effort_rms_duty"), ("c-prog-amp", "amplitude_scale"),
+                        ("c-prog-force", "force_mean_n"), ("c-prog-zeta", "zeta_rms_deg")):
+        shown = json.loads(page.get_attribute(f"#{canvas}", "data-values"))
+        assert shown == [r[key] for r in rows], (canvas, shown, [r[key] for r in rows])
+    page.screenshot(path=str(shots / "10-progress.png"), full_page=True)
 
     # nothing left this machine: every request went to the console itself
     assert requests and all(u.startswith(server.url) or u.startswith("ws://127.0.0.1:%d/" % server.port)

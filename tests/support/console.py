@@ -27,13 +27,17 @@ class ConsoleServer:
 
     def __init__(self, tmp: Path, *, sim_executable: str | os.PathLike[str] | None = None,
                  token: str | None = None, client_timeout_s: float = 0.5, live_hz: float = 30.0,
-                 heartbeat_timeout_ms: int = 100) -> None:
+                 heartbeat_timeout_ms: int | None = None) -> None:
         import uvicorn
 
         from fivebar_host.console.app import create_app
         from fivebar_host.console.controller import Controller
         from fivebar_host.console.services import Services
 
+        from fivebar_host.console import CONSOLE_HEARTBEAT_TIMEOUT_MS
+
+        if heartbeat_timeout_ms is None:      # the console's own default
+            heartbeat_timeout_ms = CONSOLE_HEARTBEAT_TIMEOUT_MS
         self.controller = Controller(record_dir=tmp / "logs",
                                      sim_executable=str(sim_executable) if sim_executable else None)
         from fivebar_host.link.config import DeviceConfig

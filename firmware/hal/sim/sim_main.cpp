@@ -172,6 +172,9 @@ struct Runtime {
 };
 Runtime R;
 
+// Real time: how far behind the wall clock the simulator catches up tick by tick, ns.
+constexpr int64_t kMaxCatchUpNs = 5000000;
+
 // The line between the device's UART and the pty.  The HAL's rings are the AVR's; these
 // "wire" buffers only batch the pty system calls (the tty layer costs microseconds per
 // call): in lockstep the pty is read at most every kPollTicks idle ticks (and at every
@@ -595,8 +598,13 @@ int main(int argc, char** argv) {
       clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr);
       const int64_t late = simhal::host_ns() - ((int64_t)next.tv_sec * 1000000000LL + next.tv_nsec);
       if (late > 1000000) ++R.overruns;  // started more than one tick late
-      if (late > 100000000) {
-        clock_gettime(CLOCK_MONOTONIC, &next);  // 100 ms behind (stopped in a debugger?): resync
+      // More than kMaxCatchUpNs behind (the host did not schedule us): resync instead of running
+      // the missed ticks in a burst.  A burst would read every byte that arrived meanwhile in
+      // its first tick and then count the whole stall against the heartbeat watchdog, so a
+      // stalled simulator would fault a host whose Heartbeats were on time; a device never
+      // stalls, so simulated time stands still instead.
+      if (late > kMaxCatchUpNs) {
+        clock_gettime(CLOCK_MONOTONIC, &next);
         ++R.resyncs;
       }
       run_tick();

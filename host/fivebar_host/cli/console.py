@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..console import CONSOLE_HEARTBEAT_TIMEOUT_MS
 from ..errors import InputError
 from ._common import positive_float, positive_int
 
@@ -43,9 +44,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--client-timeout", type=positive_float, default=0.5, metavar="S",
                    help="a controlling page connected but silent for S seconds is taken as lost and the "
                         "motion stopped (default 0.5; a closed page stops it at once)")
-    p.add_argument("--heartbeat-timeout", type=positive_int, default=100, metavar="MS",
+    p.add_argument("--heartbeat-timeout", type=positive_int, default=CONSOLE_HEARTBEAT_TIMEOUT_MS,
+                   metavar="MS",
                    help="the device switches its motors off MS ms after the console's last Heartbeat "
-                        "(default 100, the firmware's default)")
+                        f"(default {CONSOLE_HEARTBEAT_TIMEOUT_MS}: docs/console.md says why not the "
+                        "firmware's 100)")
     p.set_defaults(func=run)
 
 

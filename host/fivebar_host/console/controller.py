@@ -40,6 +40,7 @@ from ..link.config import DeviceConfig
 from ..link.session import _Sink, open_recorder, tracking_summary
 from ..mechanism.kinematics import elbows, forward
 from ..protocol import messages as M
+from . import CONSOLE_HEARTBEAT_TIMEOUT_MS  # noqa: F401 - the console's default, here too
 from .faults import describe_faults
 
 #: Seconds the joints hold still after a controlled stop before the motors go off.
@@ -54,6 +55,26 @@ FORCE_WINDOW_TICKS = 101
 FORCE_PERIOD_S = 0.1
 #: The homing speed of the console, deg/s (fivebar_host.link.homing's tests' speed: twice the default).
 HOMING_SPEED_DEG_S = 10.0
+#: Seconds the heartbeat thread keeps sending after the control thread's last poll: a control
+#: loop that hangs (a bug, a deadlock) stops the Heartbeats, and the device the motors, this
+#: long plus its heartbeat timeout later.  Far above the control loop's own stalls (tens of ms
+#: measured under load), far below a person's reaction to a device that does not stop.
+CONTROL_LIVENESS_S = 0.5
+#: The interpreter's thread switch interval in the console, s (Python's default: 5 ms).  A thread
+#: that wakes (the heartbeat thread, the control thread on a frame) waits for the interpreter lock
+#: until the running thread has had this long; with the web server, the recording and the control
+#: thread all busy, that wait repeats once per busy thread.
+SWITCH_INTERVAL_S = 0.001
+#: The states in which the motors may be on (a controlled stop means something).
+_MOTION_STATES = (M.State.RUNNING, M.State.ARMED, M.State.HOLD, M.State.HOMING)
+
+
+def tune_interpreter() -> float:
+    """Set the process's thread switch interval to :data:`SWITCH_INTERVAL_S`; returns it (s)."""
+    import sys
+
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    return SWITCH_INTERVAL_S
 
 
 @dataclass
@@ -111,8 +132,12 @@ class Controller:
     """
 
     def __init__(self, *, record_dir: str | Path = "logs", sim_executable: str | None = None,
-                 on_change: Callable[[], None] | None = None, loop_poll_s: float = 0.002) -> None:
+                 on_change: Callable[[], None] | None = None, loop_poll_s: float = 0.002,
+                 heartbeat_thread: bool = True, heartbeat_rt: bool = True) -> None:
         self.record_dir = Path(record_dir)
+        self.heartbeat_thread = bool(heartbeat_thread)   # False: the control thread's polls send them
+        self.heartbeat_rt = bool(heartbeat_rt)           # the heartbeat thread asks for SCHED_FIFO
+        tune_interpreter()
         self.sim_executable = sim_executable
         self.on_change = on_change
         self.loop_poll_s = float(loop_poll_s)
@@ -142,7 +167,7 @@ class Controller:
         self._run_done_events = 0
         self._hist: deque[tuple[int, int, int, int, int, int]] = deque(maxlen=FORCE_WINDOW_TICKS + 8)
         self._blocking = False           # a job that waits on the device itself (homing) runs
-        self._raw_pending: list[Any] = []  # STOP/Stop to send from inside such a job's polls
+        self.estop_sent_ns: deque[int] = deque(maxlen=STATE_LOG_LEN)   # host ns of each STOP frame
         self.force_design: Any = None    # the design the force estimate uses (None: no estimate)
         self._force_cache: tuple[float, list[float] | None] = (-1e9, None)
         self._gen: Iterator[None] | None = None
@@ -199,10 +224,20 @@ class Controller:
         return self.submit(self._disconnect)
 
     def estop(self) -> cf.Future:
-        """The STOP button: EStop, ahead of every queued job (from inside a running homing)."""
+        """The STOP button, from any thread: the EStop frame goes out at once from the calling
+        thread (:meth:`Device.send_nowait`, behind no job and no poll of the control thread);
+        then, ahead of every queued job, the control thread marks the session and sends EStop
+        again reliably (its Ack checked).  During homing only the frame is sent (the homing
+        job sees the fault itself)."""
+        dev = self.dev
+        if dev is not None:
+            try:
+                dev.send_nowait(M.EStop())
+                self.estop_sent_ns.append(time.time_ns())
+            except LinkError:
+                pass      # the port is gone: the reliable command below reports it
         if self._blocking:
             fut: cf.Future = cf.Future()
-            self._raw_pending.append(M.EStop())
             fut.set_result("STOP sent: motors off, ESTOP latched")
             return fut
         return self.submit(self._estop, first=True)
@@ -243,10 +278,17 @@ class Controller:
         return self.submit(self._resume)
 
     def stop(self, reason: str = "stopped") -> cf.Future:
-        """Controlled stop of the session now (decelerate, hold, motors off)."""
+        """Controlled stop of the session now (decelerate, hold, motors off), from any thread:
+        the Stop frame goes out at once while the motors may be on, then the control thread
+        (ahead of every queued job) marks the session and sends Stop reliably."""
+        dev = self.dev
+        if dev is not None and dev.state in _MOTION_STATES:
+            try:
+                dev.send_nowait(M.Stop())
+            except LinkError:
+                pass
         if self._blocking:
             fut: cf.Future = cf.Future()
-            self._raw_pending.append(M.Stop())
             fut.set_result(reason)
             return fut
         return self.submit(lambda: self._controlled_stop(reason), first=True)
@@ -278,20 +320,12 @@ class Controller:
             res = home(dev, design, config=config, configure=True, params=HomingParams(speed_deg_s=speed_deg_s))
         finally:
             self._blocking = False
-            self._raw_pending.clear()
             if finger is not None:
                 self.sim.set("finger_k_N_per_mm", finger)
         self.config = config
         self.zeroed = bool(res.zeroed)
         self.homed = True
         return f"homed: both joints at their stops, now holding the start pose (state {res.state})"
-
-    def _send_raw_pending(self, dev: Device) -> None:
-        """Inside a job that polls the device itself: send STOP/Stop as bare frames (no Ack
-        wait, which would cut into that job's own command)."""
-        while self._raw_pending:
-            msg = self._raw_pending.pop(0)
-            dev._send(msg, dev._next_seq())   # its Ack arrives as a stray one (counted)
 
     def call(self, fn: Callable[[Device], Any]) -> cf.Future:
         """Run ``fn(device)`` in the control thread (e.g. homing); needs a connected device."""
@@ -371,8 +405,6 @@ class Controller:
 
     # -- device callbacks (control thread) --------------------------------------------------
     def _on_telemetry(self, t: M.Telemetry, host_ns: int) -> None:
-        if self._raw_pending and self.dev is not None:
-            self._send_raw_pending(self.dev)
         self._telemetry = (t, host_ns)
         self._frames += 1
         self._hist.append((t.tick, t.pos[0], t.pos[1], t.current_mA[0], t.current_mA[1], t.state))
@@ -441,7 +473,9 @@ class Controller:
             if sim is not None:
                 sim.close()
             raise
-        dev.take_heartbeat()     # this thread is the control thread
+        dev.take_heartbeat()     # this thread is the control thread: its polls vouch for
+        if self.heartbeat_thread:  # the thread that sends the Heartbeats
+            dev.start_heartbeat_thread(CONTROL_LIVENESS_S, realtime_priority=self.heartbeat_rt)
         self.dev, self.sim, self.port = dev, sim, port
         self.error = ""
         st = dev.status()
@@ -539,7 +573,7 @@ class Controller:
         if run is not None and run.active:
             run.stop_req = run.stop_req or reason
             run.phase = "stopping"
-        if dev is not None and dev.state in (M.State.RUNNING, M.State.ARMED, M.State.HOLD, M.State.HOMING):
+        if dev is not None and dev.state in _MOTION_STATES:
             dev.stop()
         return reason
 

@@ -64,11 +64,15 @@ class Services:
 
     def __init__(self, controller: Controller, db: Database, *, design: str = "paper",
                  logs_dir: str | Path = "logs", report_dir: str | Path | None = None,
-                 base_config: DeviceConfig = DeviceConfig()) -> None:
+                 base_config: DeviceConfig | None = None) -> None:
         self.db = db
         self.design = load_design(design)
         self.logs_dir = Path(logs_dir)
         self.report_dir = Path(report_dir) if report_dir is not None else self.logs_dir / "console-reports"
+        if base_config is None:
+            from .controller import CONSOLE_HEARTBEAT_TIMEOUT_MS
+
+            base_config = DeviceConfig(heartbeat_timeout_ms=CONSOLE_HEARTBEAT_TIMEOUT_MS)
         self.base_config = base_config
         self.controller = controller
         self._planned: dict[int, PlannedSession] = {}

@@ -25,12 +25,23 @@
   GetStatus or any other frame) and faults the device when they stop while the motors are on,
   so a host whose control loop died while something else still polls it cannot keep the
   motors on.
+* On the wall clock, :meth:`Device.start_heartbeat_thread` moves the sending to a thread of
+  its own that does nothing else (no reads, no callbacks, no locks but the short write lock),
+  so slow work anywhere in the host (a command's wait, recording, JSON, numpy) never makes a
+  Heartbeat late.  The control thread's polls then only *vouch* for it: the thread sends while
+  the control thread has polled within ``liveness_s``, and stops when it has not (a control
+  loop that hangs still switches the motors off, ``liveness_s`` plus the device's timeout
+  later).  :meth:`Device.heartbeat_gaps` reports the intervals between the Heartbeats sent.
+* Writes from any thread go out under one short lock (a frame is written whole), so
+  :meth:`Device.send_nowait` may send a frame (STOP) from another thread at once, without
+  waiting for the control thread or for its Ack.
 * The clock decides what waiting means: :class:`~fivebar_host.link.clock.WallClock` sleeps,
   :class:`~fivebar_host.link.clock.SimClock` steps a lockstep simulator.
 """
 
 from __future__ import annotations
 
+import os
 import random
 import threading
 import time
@@ -132,6 +143,9 @@ class LinkStats:
     heartbeats: int = 0
     heartbeat_acks: int = 0
     heartbeat_naks: int = 0        # e.g. NOT_IDENTIFIED after the device restarted
+    heartbeats_withheld: int = 0   # due while the control thread had not vouched (liveness_s)
+    nowait_sent: int = 0           # frames sent by send_nowait (their Acks are counted, not waited for)
+    nowait_acks: int = 0
     batches: int = 0               # TelemetryBatch frames expanded
     bad_batches: int = 0           # TelemetryBatch frames with a broken records field (dropped)
     setpoints_unknown: int = 0     # ticks whose setpoint could not be rebuilt (no trajectory, a gap)
@@ -198,6 +212,17 @@ class Device:
         self._hb_sent: deque[tuple[int, int]] = deque(maxlen=8)
         self._last_hb = -1e18
         self._hb_thread = threading.get_ident()   # the control thread: the only one that heartbeats
+        self._write_lock = threading.Lock()       # a frame goes out whole, whichever thread writes
+        self._seq_lock = threading.Lock()
+        self._nowait_sent: deque[tuple[int, int]] = deque(maxlen=16)
+        self._hb_worker: threading.Thread | None = None
+        self._hb_stop = threading.Event()
+        self._vouched_s = time.monotonic()        # the control thread's last poll (monotonic s)
+        self.liveness_s = 1.0
+        self._hb_gaps_s: deque[float] = deque(maxlen=1 << 16)
+        self._hb_rt = True
+        self.heartbeat_priority = ""   # the heartbeat thread's scheduling (see _raise_thread_priority)
+        self._hb_last_sent_s: float | None = None
         self._skip_partial = False    # after discard_input(): drop bytes up to the next frame delimiter
         # a URL opens a pyserial Transport; anything else must offer its read/write/close API
         self._transport = Transport(port, DEFAULT_BAUD if baud is None else baud) if isinstance(port, str) else port
@@ -360,6 +385,9 @@ class Device:
                 self.stats.heartbeat_naks += 1
         elif self._pending == key:
             self._ack = ack
+        elif key in self._nowait_sent:
+            self._nowait_sent.remove(key)
+            self.stats.nowait_acks += 1
         elif key in self._answered:
             self.stats.duplicate_acks += 1
         else:
@@ -367,20 +395,44 @@ class Device:
 
     # -- bytes out --------------------------------------------------------------------------
     def _next_seq(self) -> int:
-        self._seq = (self._seq + 1) & 0xFF
-        return self._seq
+        with self._seq_lock:
+            self._seq = (self._seq + 1) & 0xFF
+            return self._seq
+
+    def _write(self, frame: bytes) -> None:
+        # the only lock a Heartbeat ever waits on: held for one write() of one frame
+        with self._write_lock:
+            self._transport.write(frame)
 
     def _send(self, msg: Any, seq: int) -> bytes:
         frame = framing.encode_frame(msg.ID, seq, msg.pack())
-        self._transport.write(frame)
+        self._write(frame)
         return frame
 
+    def send_nowait(self, msg: Any) -> int:
+        """Send ``msg`` now, from any thread, without waiting for its Ack; returns its seq.
+
+        For STOP (EStop, Stop) from a thread that must not wait behind the control thread (a web
+        page's handler) or from inside a job that is itself waiting on the device (homing): the
+        frame goes out at once, under the write lock only.  Its Ack is counted
+        (``nowait_acks``), not checked, so send the same command reliably afterwards
+        (:meth:`command`) where its outcome matters.  (A frame sent between another command and
+        that command's retransmission makes the device take the retransmission as new: only
+        use it for commands after which a repeated one is harmless, as STOP is.)"""
+        seq = self._next_seq()
+        self._nowait_sent.append((msg.ID, seq))
+        self._send(msg, seq)
+        self.stats.nowait_sent += 1
+        return seq
+
     def take_heartbeat(self) -> None:
-        """Make the calling thread the control thread: from now on only its polls send Heartbeats.
+        """Make the calling thread the control thread: from now on only its polls send Heartbeats
+        (or, with the heartbeat thread running, vouch for it).
 
         ``arm()`` and ``start()`` call it, so the thread that drives the motion is the one whose
         liveness the device's watchdog checks."""
         self._hb_thread = threading.get_ident()
+        self._vouched_s = time.monotonic()
 
     def _heartbeat_if_due(self) -> None:
         # Only the control thread proves that the host is alive: a status poller on another
@@ -388,13 +440,97 @@ class Device:
         # retransmission: the device answers it without caching its Ack.)
         if self.info is None or threading.get_ident() != self._hb_thread:
             return
+        if self._hb_worker is not None:
+            self._vouched_s = time.monotonic()    # the heartbeat thread sends; this poll vouches
+            return
         now = self.clock.now_s()
         if now - self._last_hb >= self.heartbeat_s:
             self._last_hb = now
-            seq = self._next_seq()
-            self._send(M.Heartbeat(host_time_ms=int(time.monotonic() * 1000) & 0xFFFFFFFF), seq)
-            self._hb_sent.append((M.Heartbeat.ID, seq))  # its Ack is counted, not waited for
-            self.stats.heartbeats += 1
+            self._send_heartbeat()
+
+    def _send_heartbeat(self) -> None:
+        seq = self._next_seq()
+        self._hb_sent.append((M.Heartbeat.ID, seq))  # its Ack is counted, not waited for
+        self._send(M.Heartbeat(host_time_ms=int(time.monotonic() * 1000) & 0xFFFFFFFF), seq)
+        self.stats.heartbeats += 1
+        now = time.monotonic()
+        if self._hb_last_sent_s is not None:
+            self._hb_gaps_s.append(now - self._hb_last_sent_s)
+        self._hb_last_sent_s = now
+
+    def start_heartbeat_thread(self, liveness_s: float = 1.0, realtime_priority: bool = True) -> None:
+        """Send the Heartbeats from a thread of their own (wall clock only), every
+        ``heartbeat_s``, while the control thread has polled within ``liveness_s`` seconds.
+        With ``realtime_priority`` the thread asks for SCHED_FIFO (granted with CAP_SYS_NICE or
+        an RLIMIT_RTPRIO; ``heartbeat_priority`` says what it got).
+
+        The thread does nothing but wait for the next due time and write one frame under the
+        write lock; it stops on :meth:`stop_heartbeat_thread` or :meth:`close`, and stops
+        sending (``heartbeats_withheld``) while the control thread does not vouch for it."""
+        if not self.clock.realtime:
+            raise FivebarError("the heartbeat thread needs the wall clock (a lockstep clock "
+                               "heartbeats from its polls)")
+        if not liveness_s > 0:
+            raise FivebarError(f"liveness_s must be > 0, got {liveness_s}")
+        if self._hb_worker is not None:
+            return
+        self.liveness_s = float(liveness_s)
+        self._hb_rt = bool(realtime_priority)
+        self._vouched_s = time.monotonic()
+        self._hb_stop.clear()
+        self._hb_worker = threading.Thread(target=self._heartbeat_main, name="fivebar-heartbeat",
+                                           daemon=True)
+        self._hb_worker.start()
+
+    def stop_heartbeat_thread(self) -> None:
+        """Stop the heartbeat thread; the control thread's polls send the Heartbeats again."""
+        worker = self._hb_worker
+        if worker is None:
+            return
+        self._hb_stop.set()
+        if worker is not threading.current_thread():
+            worker.join(timeout=2.0)
+        self._hb_worker = None
+
+    def _heartbeat_main(self) -> None:
+        self.heartbeat_priority = _raise_thread_priority() if self._hb_rt else "ordinary (not asked)"
+        period = self.heartbeat_s
+        next_s = time.monotonic()
+        while not self._hb_stop.is_set():
+            now = time.monotonic()
+            if now < next_s:
+                self._hb_stop.wait(next_s - now)
+                continue
+            # on schedule, drift-free; after a stall of the whole process one Heartbeat at once,
+            # the next half a period later, never a burst to catch up
+            next_s = max(next_s + period, now + period * 0.5)
+            if self.info is None:
+                continue
+            if now - self._vouched_s > self.liveness_s:
+                self.stats.heartbeats_withheld += 1
+                continue
+            try:
+                self._send_heartbeat()
+            except LinkError:
+                return      # the port is gone: the control thread finds out from its own reads
+
+    def heartbeat_gaps(self) -> dict[str, float | int]:
+        """The intervals between the Heartbeats sent (the last 65,536), in ms: count, mean, p50,
+        p99, p99.9 and max; NaN-free (zeros before two were sent)."""
+        gaps = sorted(self._hb_gaps_s)
+        n = len(gaps)
+        if n == 0:
+            return {"count": 0, "mean_ms": 0.0, "p50_ms": 0.0, "p99_ms": 0.0, "p999_ms": 0.0, "max_ms": 0.0}
+
+        def q(p: float) -> float:
+            return round(gaps[min(n - 1, int(p * n))] * 1e3, 2)
+        return {"count": n, "mean_ms": round(sum(gaps) / n * 1e3, 2), "p50_ms": q(0.5), "p99_ms": q(0.99),
+                "p999_ms": q(0.999), "max_ms": round(gaps[-1] * 1e3, 2)}
+
+    def reset_heartbeat_gaps(self) -> None:
+        """Forget the intervals measured so far (e.g. after connecting)."""
+        self._hb_gaps_s.clear()
+        self._hb_last_sent_s = None
 
     def command_when_ready(self, msg: Any, poll_s: float) -> tuple[M.Ack, Any]:
         """:meth:`command`, asked again every ``poll_s`` seconds while the device answers BUSY.
@@ -432,7 +568,7 @@ class Device:
             for attempt in range(retries + 1):
                 if attempt:
                     self.stats.retransmissions += 1
-                self._transport.write(frame)
+                self._write(frame)
                 deadline = self.clock.now_s() + timeout_s
                 while self._ack is None:
                     remaining = deadline - self.clock.now_s()
@@ -728,6 +864,7 @@ class Device:
         return d
 
     def close(self) -> None:
+        self.stop_heartbeat_thread()
         self._transport.close()
 
     def __enter__(self) -> "Device":
@@ -735,6 +872,22 @@ class Device:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+#: The real-time priority the heartbeat thread asks for (SCHED_FIFO, 1..99): low, above every
+#: ordinary process.  The thread sleeps but for one write per period, so it cannot starve anyone.
+HEARTBEAT_RT_PRIORITY = 10
+
+
+def _raise_thread_priority() -> str:
+    """Ask for SCHED_FIFO for the calling thread (Linux: pid 0 is the calling thread); returns
+    what it runs with.  Refused without CAP_SYS_NICE or an RLIMIT_RTPRIO grant: then the thread
+    stays at the ordinary priority, and a loaded machine can delay it (docs/console.md)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(HEARTBEAT_RT_PRIORITY))
+        return f"SCHED_FIFO {HEARTBEAT_RT_PRIORITY}"
+    except (AttributeError, OSError) as exc:
+        return f"ordinary ({type(exc).__name__}: real-time priority not permitted)"
 
 
 def _enum_name(enum: Any, value: int) -> str:

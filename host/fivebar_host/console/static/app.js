@@ -259,20 +259,25 @@ function plot(cv, t, series) {
 
 function barPlot(cv, labels, values, color, unit) {
   const g = cv.getContext("2d");
-  const W = cv.width, H = cv.height, L = 44, B = 20, T = 10;
+  const W = cv.width, H = cv.height, L = 44, B = 20, T = 14;
   g.clearRect(0, 0, W, H);
+  cv.dataset.values = JSON.stringify(values.map((v) => (v === undefined ? null : v)));
   const vals = values.filter((v) => v !== null && v !== undefined);
   g.font = "11px sans-serif";
-  if (!vals.length) { g.fillStyle = "#9aa7b4"; g.fillText("no sessions yet", L, H / 2); return; }
-  const hi = Math.max(...vals) * 1.15 || 1;
+  if (!values.length) { g.fillStyle = "#9aa7b4"; g.fillText("no sessions yet", L, H / 2); return; }
+  if (!vals.length) { g.fillStyle = "#9aa7b4"; g.fillText("not measured in these sessions", L, H / 2); }
+  const hi = Math.max(...vals.map(Math.abs), 0) * 1.15 || 1;
   const n = values.length, w = (W - L - 8) / n;
   g.fillStyle = "#52616e";
   g.fillText(`${hi.toFixed(2)} ${unit}`, 2, T + 8); g.fillText("0", 2, H - B);
   values.forEach((v, i) => {
     const x = L + i * w + w * 0.15;
     if (v !== null && v !== undefined) {
-      const h = (v / hi) * (H - T - B);
+      const h = (Math.abs(v) / hi) * (H - T - B);
       g.fillStyle = color; g.fillRect(x, H - B - h, w * 0.7, h);
+      if (w >= 28) { g.fillStyle = "#1d2630"; g.fillText(v.toPrecision(3), x, H - B - h - 3); }
+    } else {
+      g.fillStyle = "#9aa7b4"; g.fillText("\u2013", x + w * 0.3, H - B - 3);
     }
     g.fillStyle = "#52616e"; g.fillText(labels[i], x, H - 5);
   });
@@ -419,7 +424,8 @@ async function loadProgressPatients() {
 async function loadProgress() {
   const pid = $("progress-patient").value;
   const canv = [["c-prog-rom", "rom_pip_deg", "#5b8c2a", "deg"], ["c-prog-err", "tracking_rms_mm", "#2d6cb5", "mm"],
-                ["c-prog-eff", "effort_rms_duty", "#d0741b", ""], ["c-prog-amp", "amplitude_scale", "#8c2a76", ""]];
+                ["c-prog-eff", "effort_rms_duty", "#d0741b", ""], ["c-prog-amp", "amplitude_scale", "#8c2a76", ""],
+                ["c-prog-force", "force_mean_n", "#b5372d", "N"], ["c-prog-zeta", "zeta_rms_deg", "#2a8c84", "deg"]];
   let d = { sessions: [] };
   if (pid) {
     try { d = await getJson(`/api/progress/${encodeURIComponent(pid)}`); } catch (e) { setMsg(e.message, true); return; }
