@@ -60,18 +60,20 @@ def _fault_after(controller, t0_ns: int, timeout_s: float = 5.0) -> int:
     raise RuntimeError("no FAULT after STOP")
 
 
-def _stop_once(page, server) -> tuple[float, float, float]:
+def _stop_once(page, server) -> tuple[float, float, float, float]:
     """(the page's click event -> FAULT, the console's receipt -> FAULT, Playwright's click call
-    -> FAULT), ms.  The page stamps its click (performance.timeOrigin + event.timeStamp, epoch)."""
+    -> FAULT, the console's receipt -> the EStop frame written), ms.  The page stamps its click
+    (performance.timeOrigin + event.timeStamp, epoch)."""
     t0 = time.time_ns()
     page.click("#stop")
     t_fault = _fault_after(server.controller, t0)
     t_recv, _, _, clicked_ms = max(r for r in server.hub.received if r[1] == "estop")
+    sent = [t for t in server.controller.estop_sent_ns if t >= t_recv]
     ms = t_fault / 1e6 - clicked_ms
     page.wait_for_selector("#faults:not([hidden]) li[data-name=ESTOP]")
     page.click("#clear-fault")
     page.wait_for_selector("#faults", state="hidden")
-    return ms, (t_fault - t_recv) / 1e6, (t_fault - t0) / 1e6
+    return ms, (t_fault - t_recv) / 1e6, (t_fault - t0) / 1e6, ((sent[0] - t_recv) / 1e6 if sent else -1.0)
 
 
 def main() -> int:
@@ -99,6 +101,17 @@ def main() -> int:
     from fivebar_host.therapy.programs import add_program
     from support.console import ConsoleServer, launch_chromium
 
+    import gc
+
+    gc_pauses: dict[int, list[float]] = {0: [], 1: [], 2: []}
+    gc_t0 = [0.0]
+
+    def gc_timer(phase: str, info: dict) -> None:   # every collection's pause, by generation
+        if phase == "start":
+            gc_t0[0] = time.perf_counter()
+        else:
+            gc_pauses[info["generation"]].append((time.perf_counter() - gc_t0[0]) * 1e3)
+    gc.callbacks.append(gc_timer)
     tmp = Path(tempfile.mkdtemp(prefix="bench-console-"))
     global SERVER
     server = SERVER = ConsoleServer(tmp, heartbeat_timeout_ms=args.heartbeat_timeout_ms)
@@ -181,12 +194,16 @@ def main() -> int:
             out["live"]["heartbeat_faults"] = int("HEARTBEAT" in out["live"]["faults"])
             out["heartbeat_gaps"] = server.controller.dev.heartbeat_gaps()
             out["heartbeats_withheld"] = server.controller.dev.stats.heartbeats_withheld
+            out["gc_pauses_ms"] = {f"gen{g}": {"count": len(v), "max": round(max(v, default=0.0), 2)}
+                                   for g, v in gc_pauses.items()}
+            out["gc_frozen_objects"] = gc.get_freeze_count()
             out["load_average_1min"] = {"mean": round(statistics.fmean(loadavg), 2) if loadavg else None,
                                         "max": round(max(loadavg), 2) if loadavg else None}
             g = out["heartbeat_gaps"]
             say(f"heartbeats: {g['count']} intervals, p50 {g['p50_ms']} ms, p99 {g['p99_ms']} ms, max "
                 f"{g['max_ms']} ms; load average {out['load_average_1min']['mean']} mean, "
-                f"{out['load_average_1min']['max']} max")
+                f"{out['load_average_1min']['max']} max; the longest garbage collection "
+                f"{out['gc_pauses_ms']['gen2']['max']} ms ({out['gc_pauses_ms']['gen2']['count']} full ones)")
             if out["live"]["faults"]:
                 say(f"the device faulted during the session: {', '.join(out['live']['faults'])}")
                 page.click("#clear-fault")
@@ -195,14 +212,17 @@ def main() -> int:
             stops = []
             for i in range(args.stops + (state == "RUNNING")):
                 st = "RUNNING" if i == 0 and state == "RUNNING" else "DISARMED"
-                total, console, call = _stop_once(page, server)
-                stops.append({"state": st, "ms": total, "console_ms": console, "playwright_call_ms": call})
+                total, console, call, written = _stop_once(page, server)
+                stops.append({"state": st, "ms": total, "console_ms": console, "playwright_call_ms": call,
+                              "receipt_to_written_ms": written})
             ms = [s["ms"] for s in stops]
             cms = [s["console_ms"] for s in stops]
             out["stop"] = {"runs": stops, "max_ms": max(ms) if ms else None,
                            "median_ms": statistics.median(ms) if ms else None,
                            "console_max_ms": max(cms) if cms else None,
-                           "console_median_ms": statistics.median(cms) if cms else None, "target_ms": 100.0}
+                           "console_median_ms": statistics.median(cms) if cms else None,
+                           "written_max_ms": max((s["receipt_to_written_ms"] for s in stops), default=None),
+                           "target_ms": 100.0}
             if ms:
                 say(f"STOP click -> FAULT: {out['stop']['median_ms']:.1f} ms median, {out['stop']['max_ms']:.1f} ms max; "
                     f"of which the console's receipt -> FAULT {out['stop']['console_median_ms']:.1f} ms median, "

@@ -197,3 +197,46 @@ def test_the_console_command_serves_and_stops_cleanly_on_sigterm(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_stop_goes_out_at_once_while_the_control_thread_is_busy(tmp_path):
+    """STOP from the page is written by the WebSocket handler itself: with the control thread
+    inside a job of 1 s (not polling), the EStop frame reaches the device within 0.2 s (the
+    handler's wake-up on a loaded machine; the job would hold it back 1 s), and the reliable
+    EStop of the control thread follows once the job is done."""
+    import time
+
+    from fivebar_host.link.client import Device
+    from fivebar_host.link.clock import WallClock
+    from support.wallfake import WallFake
+
+    ctl = Controller(record_dir=tmp_path)
+    fake = WallFake()
+
+    def attach() -> None:        # a connected device, as _connect leaves it
+        dev = Device(fake, WallClock())   # type: ignore[arg-type]
+        dev.take_heartbeat()
+        dev.start_heartbeat_thread(0.5)
+        ctl.dev = dev
+    ctl.submit(attach).result(timeout=10)
+    try:
+        with _client(ctl) as c, c.websocket_connect("/ws") as ws:
+            assert ws.receive_json()["t"] == "hello"
+            busy = ctl.submit(lambda: time.sleep(1.0))
+            time.sleep(0.05)                     # the job has begun
+            t0 = time.monotonic()
+            ws.send_json({"t": "cmd", "id": 1, "name": "estop", "args": {}})
+            end = t0 + 2.0
+            while time.monotonic() < end and not [n for n, _ in fake.received if n == "EStop"]:
+                time.sleep(0.002)
+            first = [t for n, t in fake.received if n == "EStop"]
+            assert first and first[0] - t0 <= 0.2, [round(t - t0, 3) for t in first]
+            assert not busy.done()               # it went out while the job still ran
+            busy.result(timeout=5)
+            end = time.monotonic() + 5
+            while time.monotonic() < end and len([n for n, _ in fake.received if n == "EStop"]) < 2:
+                time.sleep(0.01)
+            assert len([n for n, _ in fake.received if n == "EStop"]) == 2
+            assert fake.bad_frames == 0 and ctl.dev.stats.nowait_acks == 1
+    finally:
+        ctl.close()

@@ -21,67 +21,13 @@ from fivebar_host.link.client import Device
 from fivebar_host.link.clock import WallClock
 from fivebar_host.protocol import framing
 from fivebar_host.protocol import messages as M
+from support.wallfake import WallFake
 
 PERIOD_S = 0.02
 #: The bound on any interval between two Heartbeats: the firmware's default watchdog (100 ms) is
 #: five periods of 20 ms; a Heartbeat at most two periods late (one missed) keeps it with three
 #: periods to spare for the device's side (the simulator's scheduling, the UART).
 MAX_GAP_S = 3 * PERIOD_S
-
-
-class WallFake:
-    """A device on the wall clock: answers Identify and every command, stamps Heartbeats."""
-
-    url = "wallfake://device"
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._out = bytearray()
-        self._dec = framing.FrameDecoder()
-        self.heartbeats_s: list[float] = []
-        self.received: list[tuple[str, float]] = []
-        self.bad_frames = 0
-        self.bytes_in = 0
-        self.bytes_out = 0
-
-    def write(self, data: bytes) -> None:
-        now = time.monotonic()
-        self.bytes_out += len(data)
-        for fr in self._dec.feed(data):
-            try:
-                msg = M.decode_payload(fr.id, fr.payload)
-            except M.ProtocolError:
-                self.bad_frames += 1
-                continue
-            self.received.append((msg.NAME, now))
-            if isinstance(msg, M.Heartbeat):
-                self.heartbeats_s.append(now)
-            if isinstance(msg, M.Identify):
-                self._emit(M.IdentifyReply(fw_version=0x00010002, schema_hash=M.SCHEMA_HASH, board=0,
-                                           tick_hz=1000, max_segments=16, max_payload=96, baud=1000000,
-                                           reset_cause=1), fr.seq)
-            self._emit(M.Ack(cmd_id=fr.id, cmd_seq=fr.seq, result=M.ErrorCode.OK), fr.seq)
-
-    def _emit(self, msg, seq: int) -> None:
-        with self._lock:
-            self._out += framing.encode_frame(msg.ID, seq, msg.pack())
-
-    def read(self, timeout_s: float = 0.0) -> bytes:
-        end = time.monotonic() + timeout_s
-        while True:
-            with self._lock:
-                data, self._out = bytes(self._out), bytearray()
-            if data or time.monotonic() >= end:
-                self.bytes_in += len(data)
-                return data
-            time.sleep(0.001)
-
-    def reset_input(self) -> None:
-        with self._lock:
-            self._out.clear()
-
-    def close(self) -> None:
-        pass
 
 
 @pytest.fixture()
@@ -215,3 +161,21 @@ def test_send_nowait_goes_out_while_the_control_thread_is_in_a_command():
     assert len(got) == 1 and got[0] - sent[0] <= 0.01, (got, sent)
     assert dev.stats.nowait_sent == 1 and dev.stats.nowait_acks == 1 and fake.bad_frames == 0
     dev.close()
+
+
+def test_the_console_keeps_its_heap_out_of_the_collections():
+    """A full garbage collection stops the heartbeat thread too, for as long as it traverses the
+    heap: the console freezes what exists (gc.freeze) so that a collection sees only the objects
+    made since, and switches threads every 1 ms."""
+    import gc
+
+    from fivebar_host.console.controller import SWITCH_INTERVAL_S, tune_interpreter
+
+    old = sys.getswitchinterval()
+    try:
+        garbage = [[i] for i in range(50_000)]      # objects alive now: frozen by the call
+        tune_interpreter()
+        assert gc.get_freeze_count() >= len(garbage)
+        assert sys.getswitchinterval() == pytest.approx(SWITCH_INTERVAL_S, rel=1e-6)   # float round trip
+    finally:
+        sys.setswitchinterval(old)

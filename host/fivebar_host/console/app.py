@@ -107,8 +107,9 @@ class Hub:
             loop.call_soon_threadsafe(ev.set)
 
     # -- sending ---------------------------------------------------------------------------
-    def _post(self, client: Client, msg: dict[str, Any]) -> None:
-        data = json.dumps(msg, separators=(",", ":"))
+    def _post(self, client: Client, msg: dict[str, Any] | str) -> None:
+        """Queue ``msg`` (a dict, or its JSON already encoded) for the page's sender task."""
+        data = msg if isinstance(msg, str) else json.dumps(msg, separators=(",", ":"))
         try:
             client.queue.put_nowait(data)
         except asyncio.QueueFull:   # a slow page: drop its oldest frame, never block the others
@@ -148,8 +149,9 @@ class Hub:
                 self.live_seq += 1
                 frame["t"] = "live"
                 frame["seq"] = self.live_seq
+                data = json.dumps(frame, separators=(",", ":"))   # once, whatever the pages
                 for c in list(self.clients.values()):
-                    self._post(c, frame)
+                    self._post(c, data)
             delay = next_t - time.monotonic()
             if delay < -period:        # fell behind (a stalled loop): do not burst to catch up
                 next_t = time.monotonic()

@@ -70,10 +70,20 @@ _MOTION_STATES = (M.State.RUNNING, M.State.ARMED, M.State.HOLD, M.State.HOMING)
 
 
 def tune_interpreter() -> float:
-    """Set the process's thread switch interval to :data:`SWITCH_INTERVAL_S`; returns it (s)."""
+    """Set the process's thread switch interval to :data:`SWITCH_INTERVAL_S` and move every object
+    alive now out of the garbage collector's reach (``gc.freeze``); returns the interval (s).
+
+    A full collection stops every thread, the heartbeat thread too, for as long as it takes to
+    traverse the heap: 110-134 ms measured for the console's 181,000 objects after its imports
+    (2 cores, load average 5), several times that on a loaded machine, and it comes every few
+    minutes of a session.  Frozen, the modules, the web server and the plans are never traversed
+    again; the collections see only what was made since (a session's telemetry is in numpy
+    arrays, few objects)."""
+    import gc
     import sys
 
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    gc.freeze()
     return SWITCH_INTERVAL_S
 
 
@@ -594,6 +604,9 @@ class Controller:
         self.config = blocks[0].config
         self._sink = _Sink(self.config, rec, dev.info.tick_hz if dev.info else 1000)
         self._gen = self._session_steps(self.run)
+        import gc
+
+        gc.freeze()      # what the session's start made (plans, the log): out of the collections
         return f"session started: {len(blocks)} block(s), log {path}"
 
     def _step_session(self) -> None:
