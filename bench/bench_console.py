@@ -177,7 +177,8 @@ def main() -> int:
                 loadavg.append(os.getloadavg()[0])
                 if not args.json and len(per_s) % 60 == 0:
                     say(f"  {len(per_s) // 60} min: {per_s[-1]:.1f} Hz, load average {loadavg[-1]:.1f}")
-                if server.controller.status["state"] != "RUNNING":
+                run = server.controller.run   # (HOLD between two repetitions is part of it)
+                if run is None or not run.active or server.controller.status["state"] in ("FAULT", "DISARMED"):
                     break
             c1 = page.evaluate("() => ({...window.fivebarConsole})")
             state = server.controller.status["state"]

@@ -8,8 +8,9 @@ fault with what to do next.
 
 #: The device's heartbeat timeout the console configures, ms: the motors go off this long after
 #: the console's last Heartbeat (the console died, its link broke).  Not the firmware's 100 ms:
-#: with the Heartbeats from their own thread, intervals of up to 84 ms were measured on 2 cores at
-#: load average 4-5 and up to 151 ms at 8-10 (bench/bench_heartbeat.py, docs/console.md), so
-#: 100 ms faults a busy computer's sessions; 250 ms keeps 1.6 times the worst measured.  A closed
-#: or dropped page does not wait for it: the console stops the motion itself at once.
-CONSOLE_HEARTBEAT_TIMEOUT_MS = 250
+#: even from their own thread, the Heartbeats were up to 241 ms apart in a 10-minute session on
+#: 2 cores at load average 5.7 (bench/bench_console.py; p99.9 43 ms), 84-151 ms at load 4-10
+#: (bench/bench_heartbeat.py): 100 ms faults a busy computer's sessions.  500 ms keeps twice the
+#: worst measured.  A closed or dropped page and STOP do not wait for it: the console stops the
+#: motion itself at once (docs/console.md).
+CONSOLE_HEARTBEAT_TIMEOUT_MS = 500

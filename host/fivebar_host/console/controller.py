@@ -1,10 +1,12 @@
 """The console's hold on the device: one control thread, a job queue, sessions run as steps.
 
 The :class:`Controller` owns the link client (:class:`~fivebar_host.link.client.Device`) in ONE
-thread, the control thread.  That thread polls the device continuously (so the Heartbeats that
-keep the motors on come from it alone), runs the jobs the web application submits (connect,
-zero, start, pause, STOP ...) one after the other between polls, and advances the running
-session one step per loop.  Nothing else touches the Device, so the client needs no lock.
+thread, the control thread.  That thread polls the device continuously (its polls vouch for the
+client's heartbeat thread, which sends the Heartbeats that keep the motors on), runs the jobs the
+web application submits (connect, zero, start, pause ...) one after the other between polls, and
+advances the running session one step per loop.  Nothing else reads the Device; the only other
+writers are the heartbeat thread and STOP (EStop, and the Stop of a lost page), which the web
+handler writes at once under the client's write lock (``Device.send_nowait``).
 
 A session is a list of blocks (:class:`Block`: a planned trajectory, its repetitions and the rest
 before it).  Each block is configured, uploaded, armed and started through the same library calls
