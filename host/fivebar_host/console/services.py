@@ -30,7 +30,7 @@ from ..therapy.db import Database
 from ..therapy.patients import PatientInput, add_patient, list_patients
 from ..therapy.programs import list_programs, program_spec
 from ..therapy.progress import progress_data
-from ..therapy.runs import PlannedSession, block_metrics as _block_metrics, combine_metrics, plan_session, session_config
+from ..therapy.runs import PlannedSession, block_metrics, combine_metrics, plan_session, session_config
 from ..therapy.sessions import complete_session, get_session, list_sessions, start_session
 from .controller import Block, Controller, Run
 
@@ -214,7 +214,10 @@ class Services:
                                  "repetitions_done": int(done.get("repetitions_done", 0)), "ticks": 0}
             if planned is not None and log is not None and log.n:
                 ticks = log["tick"]
-                lo, hi = np.searchsorted(ticks, [lo_tick, hi_tick + 1])
+                # from the end of the block before: the rest between them is this block's, so
+                # that its IMU analysis estimates the gyro bias on it (block_metrics' rest_before)
+                first = run.block_ticks[i - 1][1] + 1 if i else lo_tick
+                lo, hi = np.searchsorted(ticks, [first, hi_tick + 1])
                 part = _BlockLog(log, int(lo), int(hi))
                 run_idx = part.running()
                 tracking: dict[str, Any] = {"ticks": int(run_idx.size)}
@@ -224,8 +227,8 @@ class Services:
                     tracking = tracking_summary(part["sp_q16"][run_idx], part["pos_counts"][run_idx],
                                                 run.blocks[i].config, self.design.geometry)
                 try:
-                    m.update(_block_metrics(planned, i, _BlockResult(part, tracking, run.summary.get("device", {})),
-                                            run.blocks[i].config))
+                    m.update(block_metrics(planned, i, _BlockResult(part, tracking, run.summary.get("device", {})),
+                                           run.blocks[i].config))
                 except Exception as exc:  # noqa: BLE001 - the row still records what ran
                     m["metrics_error"] = " ".join(str(exc).split())
                 m["repetitions_done"] = int(done.get("repetitions_done", 0))

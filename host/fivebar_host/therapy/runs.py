@@ -333,10 +333,6 @@ def block_metrics(planned: PlannedSession, i: int, res: Any, config: DeviceConfi
     return out
 
 
-#: The name the console imported before :func:`block_metrics` was public.
-_block_metrics = block_metrics
-
-
 class _Joined:
     """Telemetry arrays of ``before``'s samples after its last RUNNING tick, then ``log``'s."""
 
