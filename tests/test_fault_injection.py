@@ -666,13 +666,21 @@ def scenario_upload_cut_short(tmp: Path, fixed, traj, board: str | None = None) 
         rig.start()
         rig.dev.wait(0.6)
         running = [t for t in rig.telemetry() if t.state == RUNNING]
+        gaps = rig.dev.stats.telemetry_gaps
     finally:
         rig.close()
-    sp = np.array([t.sp for t in running], dtype=np.int64)
-    pred = fixed.predict_setpoints(1)[: sp.shape[0]]
+    sp = np.array([t.sp for t in running], dtype=np.int64).reshape(-1, 2)
+    # each tick against its own prediction (a counted telemetry gap leaves ticks out, it does
+    # not shift the rest); the run starts at the first RUNNING tick received
+    k = np.array([t.tick for t in running], dtype=np.int64) - (running[0].tick if running else 0)
+    pred = fixed.predict_setpoints(1)
+    inside = k < pred.shape[0]
+    same = bool(sp.shape[0] > 400 and np.array_equal(sp[inside], pred[k[inside]]))
     return {"commit_short": M.ErrorCode(ack_short.result).name, "commit_bad_crc": M.ErrorCode(ack_crc.result).name,
-            "traj_valid": st["traj_valid"], "previous_plays_bit_exact": bool(sp.size > 400 and np.array_equal(sp, pred)),
-            "ticks_checked": int(sp.shape[0])}
+            "traj_valid": st["traj_valid"], "previous_plays_bit_exact": same,
+            "ticks_checked": int(np.count_nonzero(inside)), "telemetry_gaps": gaps,
+            "first_mismatch": None if same or not sp.size else
+            int(np.argmax(np.any(sp[inside] != pred[k[inside]], axis=1))) if inside.any() else -1}
 
 
 def begin_when_idle(rig: Rig, msg: Any) -> None:

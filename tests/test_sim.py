@@ -139,12 +139,37 @@ def test_realtime_runs_at_1khz(sim_exe: Path) -> None:
         rate = (b["tick"] - a["tick"]) / (b["wall_s"] - a["wall_s"])
         # Real time is the rate over the second: absolute deadlines make up for a late tick.
         assert rate == pytest.approx(1000.0, rel=0.03)
-        # No stall long enough (100 ms) to make the loop give up its deadlines.  Late ticks
-        # themselves are counted (`overruns`) but not bounded here: after one stall of the
-        # host every catch-up tick counts as late, and on 2 shared cores with a second test
-        # worker that has reached 20 % of the ticks (one run of the suite) while the rate held.
-        assert b["resyncs"] == 0 and 0 <= b["overruns"] <= b["tick"]
+        # Late ticks are counted (`overruns`) but not bounded here: on 2 shared cores with a
+        # second test worker they reached 20 % of the ticks (one run of the suite) while the
+        # rate held.  A host stall past 5 ms resyncs the clock (counted; the next test), and
+        # the rate above bounds the time lost that way to 3 %.
+        assert 0 <= b["overruns"] <= b["tick"] and b["resyncs"] >= a["resyncs"]
         assert sim.cmd("step 5").startswith("err")  # stepping is for --lockstep only
+    finally:
+        sim.quit()
+
+
+def test_realtime_stands_still_over_a_host_stall(sim_exe: Path) -> None:
+    """A simulator the host did not schedule (SIGSTOP for 200 ms) resyncs its clock instead of
+    running the missed ticks in a burst: simulated time stands still over the stall, as a device
+    never stalls, so the stall is not counted against the heartbeat watchdog."""
+    import signal
+
+    sim = Sim(sim_exe, "--realtime")
+    try:
+        time.sleep(0.3)
+        a = sim.kv("stats")
+        os.kill(sim.proc.pid, signal.SIGSTOP)
+        time.sleep(0.2)
+        os.kill(sim.proc.pid, signal.SIGCONT)
+        time.sleep(0.3)
+        b = sim.kv("stats")
+        wall_s = b["wall_s"] - a["wall_s"]
+        assert b["resyncs"] >= a["resyncs"] + 1
+        # The 200 ms are missing from the ticks (a burst would have made them up): at most the
+        # rest of the interval at 1 kHz, with the previous test's 3 % and 5 ms of catch-up.
+        assert b["tick"] - a["tick"] <= (wall_s - 0.2) * 1000.0 * 1.03 + 5, (b["tick"] - a["tick"], wall_s)
+        assert b["tick"] - a["tick"] >= 0.25 * 1000.0 * 0.9      # and it ran again afterwards
     finally:
         sim.quit()
 
