@@ -136,9 +136,14 @@ def test_realtime_runs_at_1khz(sim_exe: Path) -> None:
         a = sim.kv("stats")
         time.sleep(1.0)
         b = sim.kv("stats")
-        rate = (b["tick"] - a["tick"]) / (b["wall_s"] - a["wall_s"])
-        # Real time is the rate over the second: absolute deadlines make up for a late tick.
+        wall_s = b["wall_s"] - a["wall_s"]
+        stalled_s = b["stalled_s"] - a["stalled_s"]
+        rate = (b["tick"] - a["tick"]) / (wall_s - stalled_s)
+        # Real time is the rate over the second: absolute deadlines make up for a late tick;
+        # only a host stall past 5 ms is given up (resync, stalled_s; the next test), and no
+        # more than a fifth of the second.
         assert rate == pytest.approx(1000.0, rel=0.03)
+        assert 0.0 <= stalled_s <= 0.2 * wall_s
         # Late ticks are counted (`overruns`) but not bounded here: on 2 shared cores with a
         # second test worker they reached 20 % of the ticks (one run of the suite) while the
         # rate held.  A host stall past 5 ms resyncs the clock (counted; the next test), and
@@ -166,6 +171,7 @@ def test_realtime_stands_still_over_a_host_stall(sim_exe: Path) -> None:
         b = sim.kv("stats")
         wall_s = b["wall_s"] - a["wall_s"]
         assert b["resyncs"] >= a["resyncs"] + 1
+        assert b["stalled_s"] - a["stalled_s"] >= 0.19       # the 200 ms, less SIGSTOP's latency
         # The 200 ms are missing from the ticks (a burst would have made them up): at most the
         # rest of the interval at 1 kHz, with the previous test's 3 % and 5 ms of catch-up.
         assert b["tick"] - a["tick"] <= (wall_s - 0.2) * 1000.0 * 1.03 + 5, (b["tick"] - a["tick"], wall_s)

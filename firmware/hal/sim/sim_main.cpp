@@ -167,6 +167,7 @@ struct Runtime {
   uint64_t rx_bytes = 0, tx_bytes = 0;
   uint64_t garbled_bytes = 0;  // --strict-baud: bytes mangled while the rates differed
   uint64_t overruns = 0, resyncs = 0;
+  int64_t stalled_ns = 0;   // wall time given up by the resyncs (simulated time stood still)
   int64_t start_ns = 0;
   uint32_t watchdog_resets = 0;
 };
@@ -374,12 +375,13 @@ void print_stats() {
   printf("stats tick=%u wall_s=%.6f rx_bytes=%llu tx_bytes=%llu rx_dropped=%u tx_refused=%u overruns=%llu "
          "resyncs=%llu i2c_transactions=%u i2c_nacks=%u nv_writes=%u watchdog_kicks=%u watchdog_resets=%u "
          "i2c_hung_ticks=%u i2c_recoveries=%u enc_noise0=%u enc_noise1=%u enc_errors0=%u enc_errors1=%u "
-         "baud=%u garbled_bytes=%llu\n",
+         "baud=%u garbled_bytes=%llu stalled_s=%.6f\n",
          s.tick, wall_s, (unsigned long long)R.rx_bytes, (unsigned long long)R.tx_bytes, s.rx_dropped,
          s.tx_refused, (unsigned long long)R.overruns, (unsigned long long)R.resyncs, s.i2c_transactions,
          s.i2c_nacks, s.nv_writes, s.watchdog_kicks, R.watchdog_resets, s.i2c_hung_ticks, s.i2c_recoveries,
          s.enc_noise_events[0], s.enc_noise_events[1], (unsigned)s.enc_errors[0], (unsigned)s.enc_errors[1],
-         (unsigned)(R.opt.baud ? R.opt.baud : (long)s.baud), (unsigned long long)R.garbled_bytes);
+         (unsigned)(R.opt.baud ? R.opt.baud : (long)s.baud), (unsigned long long)R.garbled_bytes,
+         (double)R.stalled_ns * 1e-9);
 }
 
 // One stdin command; returns false on quit.
@@ -606,6 +608,7 @@ int main(int argc, char** argv) {
       if (late > kMaxCatchUpNs) {
         clock_gettime(CLOCK_MONOTONIC, &next);
         ++R.resyncs;
+        R.stalled_ns += late;
       }
       run_tick();
       if (!poll_stdin()) break;
