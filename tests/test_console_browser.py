@@ -209,6 +209,8 @@ def test_a_whole_session_in_the_browser(server, browser):
     page.wait_for_function("() => document.querySelectorAll('#rep-figs img').length > 0 || "
                            "document.querySelector('#rep-table').textContent.includes('not available')",
                            timeout=60000)
+    # the report is written (in a process of its own): its figures, not a reason why not
+    assert page.eval_on_selector_all("#rep-figs img", "els => els.length") > 0, page.text_content("#rep-table")
     page.wait_for_timeout(500)
     page.screenshot(path=str(shots / "09-report.png"), full_page=True)
     _goto_view(page, "progress")

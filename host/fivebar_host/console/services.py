@@ -13,7 +13,10 @@ report of :func:`fivebar_host.logs.report.write_report`.
 from __future__ import annotations
 
 import asyncio
+import json
 import re
+import subprocess
+import sys
 import threading
 import time
 import uuid
@@ -245,15 +248,31 @@ class Services:
         t.start()
 
     def _write_report(self, sid: int, log_path: Path) -> None:
-        from ..logs.report import write_report
-
+        """``fivebar-host report`` of the session's log, in a process of its own at a lower
+        priority: its analysis and matplotlib's drawing hold the interpreter for hundreds of ms
+        at a time, and in this process that delayed a STOP's state change on the page by up to
+        0.6 s after a 10-minute session."""
         out = self.report_dir / f"session-{sid}"
+        cmd = [sys.executable, "-c", _REPORT_CHILD, "report", str(log_path), "--out", str(out), "--json"]
         try:
-            rep = write_report(log_path, out)
-            self._reports[sid] = {"report": "ready", "dir": str(out),
-                                  "figures": [Path(f).name for f in rep["figures"]]}
-        except Exception as exc:  # noqa: BLE001 - the page says why there is no report
+            done = subprocess.run(cmd, capture_output=True, text=True, timeout=REPORT_TIMEOUT_S)
+        except (OSError, subprocess.TimeoutExpired) as exc:
             self._reports[sid] = {"report": f"not available: {' '.join(str(exc).split())}", "figures": []}
+            return
+        if done.returncode != 0:
+            why = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
+            self._reports[sid] = {"report": f"not available: {why}", "figures": []}
+            return
+        rep = json.loads(done.stdout)
+        self._reports[sid] = {"report": "ready", "dir": str(out),
+                              "figures": [Path(f).name for f in rep["figures"]]}
+
+
+#: A session's report is given up after this long (s); a 30-minute session's takes about a minute.
+REPORT_TIMEOUT_S = 600.0
+
+# the CLI at nice 10: the report yields the CPU to the console, the simulator and the browser
+_REPORT_CHILD = "import os, sys; os.nice(10); from fivebar_host.cli.main import main; sys.exit(main(sys.argv[1:]))"
 
 
 def _int(text: str) -> int:
