@@ -579,3 +579,33 @@ def test_forward_refusal_of_a_scalar_names_no_index():
     g = Geometry(L0_mm=200.0, L1_mm=100.0, L2_mm=100.0)
     with pytest.raises(UnreachableError, match=r"^input angles \(theta1, theta2\) = \(85\.000, 80\.000\) deg cannot"):
         forward(g, math.radians(85.0), math.radians(80.0))
+
+
+def test_forward_at_the_stretched_edge_is_finite():
+    """Within the edge tolerance (|BD| a hair over 2 L2, so (h/|BD|)^2 a hair below 0) the pose
+    is the stretched one, k = 0: finite, C at the middle of B and D, never NaN."""
+    from fivebar_host.mechanism.kinematics import _EDGE_TOL, _forward_raw, elbows
+
+    g = G
+    t1 = np.radians(120.0)
+
+    def k2_of(t2: float) -> float:
+        Bx, Bz, Dx, Dz = elbows(g, np.array([t1]), np.array([t2]))
+        return float((g.L2_mm ** 2 / ((Dx - Bx) ** 2 + (Dz - Bz) ** 2) - 0.25)[0])
+
+    grid = np.radians(np.linspace(-180.0, 180.0, 3601))
+    vals = np.array([k2_of(t) for t in grid])
+    i = int(np.flatnonzero((vals[:-1] >= 0) & (vals[1:] < 0))[0])
+    lo, hi = grid[i], grid[i + 1]                 # k2 crosses 0 between them: bisect to just past it
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if -_EDGE_TOL * 0.5 <= k2_of(mid) < 0.0:
+            lo = hi = mid
+            break
+        lo, hi = (mid, hi) if k2_of(mid) >= 0 else (lo, mid)
+    assert -_EDGE_TOL <= k2_of(lo) < 0.0
+    Bx, Bz, Dx, Dz = elbows(g, np.array([t1]), np.array([lo]))
+    with np.errstate(invalid="raise"):
+        x, z, ok = _forward_raw(g, np.array([t1]), np.array([lo]), 1)
+    assert ok[0] and np.isfinite(x[0]) and np.isfinite(z[0])
+    assert x[0] == pytest.approx(0.5 * (Bx[0] + Dx[0]), abs=1e-6) and z[0] == pytest.approx(0.5 * (Bz[0] + Dz[0]), abs=1e-6)

@@ -157,7 +157,8 @@ def _forward_raw(geom: Geometry, t1: np.ndarray, t2: np.ndarray, branch: int
     with np.errstate(divide="ignore", invalid="ignore"):
         k2 = (geom.L2_mm * geom.L2_mm) / d2 - 0.25   # (h / |BD|)^2, Eq (1)'s square root argument
     ok = (d2 > 0.0) & (k2 >= -_EDGE_TOL)
-    k = branch * np.sqrt(np.where(ok, k2, 0.0))
+    # within the edge tolerance k2 may be a hair below 0: the stretched pose, k = 0 (not NaN)
+    k = branch * np.sqrt(np.where(ok, np.maximum(k2, 0.0), 0.0))
     # Eq (1): C = mid(B, D) + k * rot90(D - B)
     x = Bx + 0.5 * dx - k * dz
     z = Bz + 0.5 * dz + k * dx
